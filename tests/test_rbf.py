@@ -20,7 +20,7 @@ def test_features_match_equation_10(network, rng):
 def test_exponential_within_one_ulp_of_numpy(rng):
     x = np.concatenate([-rng.uniform(0, 700, 100_000), -rng.uniform(0, 1, 1000), [0.0, -1e-300]])
     out = np.empty_like(x)
-    exp_nonpositive(x, 0, out, 0, np.empty(2 * x.size), 0, x.size)
+    exp_nonpositive(x, 0, out, 0, x.size)
     ref = np.exp(x)
     ulp = np.spacing(ref)
     assert np.max(np.abs(out - ref) / ulp) <= 1.0
@@ -29,7 +29,7 @@ def test_exponential_within_one_ulp_of_numpy(rng):
 def test_exponential_clamps_far_arguments():
     x = np.array([-800.0, -1e6, -np.inf])
     out = np.empty(3)
-    exp_nonpositive(x, 0, out, 0, np.empty(6), 0, 3)
+    exp_nonpositive(x, 0, out, 0, 3)
     assert np.all(out >= 0.0) and np.all(out < 1e-300)
 
 

@@ -44,28 +44,43 @@ def matvec(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
 
 # The *_at variants address sub-vectors by offset. Slicing inside the hot kernels would create
 # array views, and every view costs an atomic reference-count increment and decrement in
-# numba's runtime; at this problem size those dominate the arithmetic.
+# numba's runtime; at this problem size those dominate the arithmetic. They are inlined at
+# numba's IR level, so a caller's constant offsets reach the loops: the index is then known
+# non-negative, numba's wraparound test folds away and the small loops unroll.
 
 
-@njit(cache=True)
-def norm2_at(x: np.ndarray, o: int, m: int) -> float:
-    """Euclidean norm of ``x[o:o+m]``."""
-    s = 0.0
-    for i in range(o, o + m):
-        s += x[i] * x[i]
-    return np.sqrt(s)
-
-
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def dot_at(x: np.ndarray, ox: int, y: np.ndarray, oy: int, m: int) -> float:
-    """Inner product of ``x[ox:ox+m]`` and ``y[oy:oy+m]``."""
-    s = 0.0
-    for i in range(m):
-        s += x[ox + i] * y[oy + i]
-    return s
+    """Inner product of ``x[ox:ox+m]`` and ``y[oy:oy+m]``.
+
+    Four interleaved partial sums, added pairwise at the end: a fixed summation order that
+    the compiler can vectorize, where one running sum is a serial chain of m dependent
+    additions (measured: the 50-term network sum was an eighth of the law's time).
+    """
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    i = 0
+    while i + 4 <= m:
+        s0 += x[ox + i] * y[oy + i]
+        s1 += x[ox + i + 1] * y[oy + i + 1]
+        s2 += x[ox + i + 2] * y[oy + i + 2]
+        s3 += x[ox + i + 3] * y[oy + i + 3]
+        i += 4
+    while i < m:
+        s0 += x[ox + i] * y[oy + i]
+        i += 1
+    return (s0 + s1) + (s2 + s3)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def norm2_at(x: np.ndarray, o: int, m: int) -> float:
+    """Euclidean norm of ``x[o:o+m]`` (summed as in :func:`dot_at`)."""
+    return np.sqrt(dot_at(x, o, x, o, m))
+
+
+@njit(cache=True, inline="always")
 def matvec_at(
     A: np.ndarray, oa: int, x: np.ndarray, ox: int, out: np.ndarray, oo: int, n: int
 ) -> None:
@@ -78,7 +93,7 @@ def matvec_at(
         out[oo + i] = s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def invert_at(
     A: np.ndarray, oa: int, n: int, Ainv: np.ndarray, oi: int, work: np.ndarray, ow: int
 ) -> float:

@@ -27,7 +27,7 @@ _N, _Q, _SIGMA, _GTAU, _GD, _USE_NET, _ADAPT, _USE_PSI, _RCOND, _GUARD = range(1
 _HEADER = 10
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def loop_root(ee: float, ef: float, ff: float) -> tuple[float, float]:
     """Notes §3: the non-negative root s of ``s = |e + f s|`` from ``|e|^2, e.f, |f|^2``.
 
@@ -137,7 +137,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
             work[w_Z + i] = p[i]
             work[w_Z + n + i] = v[i]
         rbf_squared_distances_in(work, w_Z, 2 * n, params, oCen, q, w_h)
-        rbf_activate_at(params, oW2, q, work, w_h, work, w_h + q)
+        rbf_activate_at(params, oW2, q, work, w_h)
         c += dot_at(cs, oW, work, w_h, q)
     loop_gain = 0.0
     lam_used = lam_tau
@@ -204,7 +204,10 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
 @cache
 def ranb_kernel(n: int, q: int) -> Any:
     """The compiled law for n coordinates and q nodes (cached on disk per (n, q))."""
-    return njit(cache=True)(specialize(_ranb_template, {"N": int(n), "Q": int(q)}))
+    # FMA contraction only (no reassociation): the inlined RBF and exponential loops keep
+    # their fused form, and no result changes beyond rounding.
+    template = specialize(_ranb_template, {"N": int(n), "Q": int(q)})
+    return njit(cache=True, fastmath={"contract"})(template)
 
 
 def ranb_controller(
@@ -336,7 +339,7 @@ def ranb_controller(
         params=params,
         kernel=ranb_kernel(n, q),
         initial_state=state0,
-        work_size=8 * n + 2 * n * n + 3 * q,
+        work_size=8 * n + 2 * n * n + q,
         state_blocks=blocks,
         metadata={
             "K1": K1m.tolist(),

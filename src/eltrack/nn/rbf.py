@@ -14,7 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from llvmlite import ir as llvm_ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 __all__ = [
     "RBFNetwork",
@@ -33,16 +35,28 @@ _LN2_LO = 1.90821492927058770002e-10
 _EXP_FLOOR = -700.0
 
 
+@intrinsic
+def _float64_from_bits(typingctx, bits):
+    """Reinterpret an int64 as the float64 with the same bits (LLVM bitcast, no memory)."""
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.DoubleType())
+
+    return sig, codegen
+
+
 # FMA contraction only: it changes no result beyond rounding and lets the polynomial fuse.
-@njit(cache=True, fastmath={"contract"})
-def exp_nonpositive(x, ox, out, oo, scratch, os, m):
+# Inlined at numba's IR level into its callers, so the offsets become the callers' constants:
+# numba then drops its negative-index wraparound and the loop vectorizes (measured: the
+# out-of-line form ran scalar with a wraparound test per element).
+@njit(cache=True, fastmath={"contract"}, inline="always")
+def exp_nonpositive(x, ox, out, oo, m):
     """``out[oo+i] = exp(x[ox+i])`` for ``i < m``, arguments clamped at -700.
 
-    ``scratch[os:os+2m]`` is float64 scratch that must not overlap ``x`` or ``out`` (the
-    result may overwrite ``x`` in place). See the module docstring for the method. Each loop
-    reads and writes disjoint ranges so the compiler can prove it safe to vectorize.
+    ``out`` may be ``x`` at the same offset (in place). See the module docstring for the
+    method.
     """
-    bits = scratch[os + m : os + 2 * m].view(np.int64)
     for i in range(m):
         xi = max(x[ox + i], _EXP_FLOOR)
         k = np.floor(xi * _LOG2E + 0.5)
@@ -61,49 +75,45 @@ def exp_nonpositive(x, ox, out, oo, scratch, os, m):
         p = p * r + 0.5
         p = p * r + 1.0
         p = p * r + 1.0
-        scratch[os + i] = p
-        bits[i] = (np.int64(k) + 1023) << 52
-    for i in range(m):
-        out[oo + i] = scratch[os + i] * scratch[os + m + i]
+        out[oo + i] = p * _float64_from_bits((np.int64(k) + 1023) << 52)
 
 
-@njit(cache=True, fastmath={"contract"})
+@njit(cache=True, fastmath={"contract"}, inline="always")
 def rbf_squared_distances_in(buf, oz, m, params, oc, q, oh):
     """``buf[oh+l] = |Z - d_l|^2`` for every node l, with ``Z = buf[oz:oz+m]``.
 
-    Input and output live in one buffer at fixed offsets, so the compiler can prove they do
-    not overlap (measured: a third faster inside the law than accumulating into the output
-    from separate input arrays); the sum runs over components in order 0..m-1.
+    The loop over nodes is innermost and runs along the transposed centers, so it
+    vectorizes; each node's sum still runs over components in order 0..m-1.
     """
+    z = buf[oz]
     for node in range(q):
-        s = 0.0
-        for k in range(m):
-            d = buf[oz + k] - params[oc + k * q + node]
-            s += d * d
-        buf[oh + node] = s
+        d = z - params[oc + node]
+        buf[oh + node] = d * d
+    for k in range(1, m):
+        z = buf[oz + k]
+        for node in range(q):
+            d = z - params[oc + k * q + node]
+            buf[oh + node] += d * d
 
 
-@njit(cache=True, fastmath={"contract"})
-def rbf_activate_at(params, ow, q, h, oh, scratch, os):
-    """Turn squared distances in ``h[oh:oh+q]`` into eq. (10)'s ``exp(-d^2 / g_l^2)``.
-
-    ``scratch[os:os+2q]`` is float64 scratch disjoint from ``h``.
-    """
+@njit(cache=True, fastmath={"contract"}, inline="always")
+def rbf_activate_at(params, ow, q, h, oh):
+    """Turn squared distances in ``h[oh:oh+q]`` into eq. (10)'s ``exp(-d^2 / g_l^2)``."""
     for node in range(q):
         h[oh + node] *= -params[ow + node]
-    exp_nonpositive(h, oh, h, oh, scratch, os, q)
+    exp_nonpositive(h, oh, h, oh, q)
 
 
 @njit(cache=True)
 def rbf_features_at(buf, m, params, oc, ow, q):
     """Eq. (10), ``h_l(Z) = exp(-|Z - d_l|^2 / g_l^2)``, in one buffer.
 
-    ``buf[0:m]`` holds ``Z``; the features go to ``buf[m:m+q]``; ``buf[m+q:m+3q]`` is scratch.
-    Centers transposed at ``params[oc:oc+m*q]``, ``1/g_l^2`` at ``params[ow:ow+q]``: the
-    layout and the functions the law itself uses.
+    ``buf[0:m]`` holds ``Z``; the features go to ``buf[m:m+q]``. Centers transposed at
+    ``params[oc:oc+m*q]``, ``1/g_l^2`` at ``params[ow:ow+q]``: the layout and the functions
+    the law itself uses.
     """
     rbf_squared_distances_in(buf, 0, m, params, oc, q, m)
-    rbf_activate_at(params, ow, q, buf, m, buf, m + q)
+    rbf_activate_at(params, ow, q, buf, m)
 
 
 @dataclass(frozen=True)
@@ -185,7 +195,7 @@ class RBFNetwork:
         if Z.shape != (self.input_size,):
             raise ValueError(f"RBF input must have {self.input_size} entries")
         q, m = self.nodes, self.input_size
-        buf = np.zeros(m + 3 * q)
+        buf = np.zeros(m + q)
         buf[:m] = Z
         rbf_features_at(buf, m, self.packed(), 0, m * q, q)
         return buf[m : m + q].copy()

@@ -183,12 +183,33 @@ def _coriolis_damping(nu, params, out, wc, wd):
 
 @njit(cache=True)
 def _disturbance(t, params):
-    """Body-frame disturbance ``d_i(t) = o_i + a_i sin(w_i t) + b_i cos(w_i t)``."""
+    """Body-frame disturbance ``d_i(t) = o_i + a_i sin(w_i t) + b_i cos(w_i t)``.
+
+    Components that share a frequency (all three in the paper) share one sine and cosine:
+    the trigonometric calls were a fifth of the closed loop's time.
+    """
     o = params[_DIST : _DIST + 12]
+    s0 = np.sin(o[9] * t)
+    c0 = np.cos(o[9] * t)
+    if o[10] == o[9]:
+        s1 = s0
+        c1 = c0
+    else:
+        s1 = np.sin(o[10] * t)
+        c1 = np.cos(o[10] * t)
+    if o[11] == o[9]:
+        s2 = s0
+        c2 = c0
+    elif o[11] == o[10]:
+        s2 = s1
+        c2 = c1
+    else:
+        s2 = np.sin(o[11] * t)
+        c2 = np.cos(o[11] * t)
     return (
-        o[0] + o[3] * np.sin(o[9] * t) + o[6] * np.cos(o[9] * t),
-        o[1] + o[4] * np.sin(o[10] * t) + o[7] * np.cos(o[10] * t),
-        o[2] + o[5] * np.sin(o[11] * t) + o[8] * np.cos(o[11] * t),
+        o[0] + o[3] * s0 + o[6] * c0,
+        o[1] + o[4] * s1 + o[7] * c1,
+        o[2] + o[5] * s2 + o[8] * c2,
     )
 
 

@@ -270,7 +270,7 @@ def build_closed_loop(
 # module-level values are placeholders and are never used.
 N = NU = NX = NY = O_REF = O_OUT = OUT_SIZE = O_P = O_U = O_Z1 = O_MON = FAULT = 0
 plant_rhs = plant_output = plant_actuator = reference_kernel = controller_kernel = None
-rhs = step = keep_last = borrow_fn = accumulate_fn = None
+rhs = sample = step = keep_last = borrow_fn = accumulate_fn = None
 
 
 def _rhs_template(t, y, ydot, args):
@@ -290,8 +290,19 @@ def _rhs_template(t, y, ydot, args):
     if status != 0:
         return status
     plant_rhs(t, x, tau, P, ydot[0:NX])
-    plant_actuator(x, tau, P, aux[N : N + NU])
     return 0
+
+
+def _sample_template(t, y, ydot, args):
+    """:func:`_rhs_template` at a recorded sample, with the actuator force in ``aux``.
+
+    Only samples record the actuator force, so the intermediate RK4 stages skip it (for the
+    ship, one rotation fewer per stage).
+    """
+    status = rhs(t, y, ydot, args)
+    if status == 0:
+        plant_actuator(y[0:NX], args[4][0:N], args[0], args[4][N : N + NU])
+    return status
 
 
 def _keep_last_template(k, dt, y, args, work, rec_y, rec_aux, record_every):
@@ -300,7 +311,7 @@ def _keep_last_template(k, dt, y, args, work, rec_y, rec_aux, record_every):
     It is evaluated again (it succeeded before, so it succeeds again with the same outputs).
     """
     if k % record_every != 0:
-        rhs(k * dt, y, work[4], args)
+        sample(k * dt, y, work[4], args)
         j = k // record_every + 1
         rec_y[j, :] = y
         rec_aux[j, :] = args[4]
@@ -334,7 +345,7 @@ def _advance_template(
     y_prev = work[6]
     for k in range(k_start, k_stop):
         t = k * dt
-        status = rhs(t, y, k1, args)
+        status = sample(t, y, k1, args)
         if status == 0:
             for i in range(N):
                 if not np.isfinite(aux[i]):
@@ -407,6 +418,7 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled):
         cache = cacheable(kernels)
         rhs_fn = njit(cache=cache)(specialize(_rhs_template, space))
         space["rhs"] = rhs_fn
+        space["sample"] = njit(inline="always")(specialize(_sample_template, space))
         # The step and the re-recording are inlined into the driver at the numba IR level, so
         # they are compiled once, inside it, rather than as separate libraries.
         space["step"] = njit(inline="always")(specialize(rk4_step_template, space))
@@ -416,6 +428,7 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled):
     else:
         rhs_fn = specialize(_rhs_template, space)
         space["rhs"] = rhs_fn
+        space["sample"] = specialize(_sample_template, space)
         step_fn = make_rk4_step(rhs_fn, compiled=False)
         space["step"] = step_fn
         space["keep_last"] = specialize(_keep_last_template, space)
