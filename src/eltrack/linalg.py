@@ -94,10 +94,66 @@ def matvec_at(
 
 
 @njit(cache=True, inline="always")
+def _rcond_at(A: np.ndarray, oa: int, n: int, Ainv: np.ndarray, oi: int) -> float:
+    """``1 / (|A|_1 |A^-1|_1)`` from a matrix and its computed inverse; 0.0 if degenerate."""
+    norm_a = 0.0
+    norm_i = 0.0
+    for j in range(n):
+        sa = 0.0
+        si = 0.0
+        for i in range(n):
+            sa += abs(A[oa + i * n + j])
+            si += abs(Ainv[oi + i * n + j])
+        norm_a = max(norm_a, sa)
+        norm_i = max(norm_i, si)
+    if norm_a == 0.0 or norm_i == 0.0 or not np.isfinite(norm_i):
+        return 0.0
+    return 1.0 / (norm_a * norm_i)
+
+
+@njit(cache=True, inline="always")
+def _invert3_at(A: np.ndarray, oa: int, Ainv: np.ndarray, oi: int) -> bool:
+    """3-by-3 inverse as adjugate over determinant; False when the determinant is 0 or not
+    finite."""
+    a00 = A[oa]
+    a01 = A[oa + 1]
+    a02 = A[oa + 2]
+    a10 = A[oa + 3]
+    a11 = A[oa + 4]
+    a12 = A[oa + 5]
+    a20 = A[oa + 6]
+    a21 = A[oa + 7]
+    a22 = A[oa + 8]
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if det == 0.0 or not np.isfinite(det):
+        return False
+    r = 1.0 / det
+    Ainv[oi] = c00 * r
+    Ainv[oi + 1] = (a02 * a21 - a01 * a22) * r
+    Ainv[oi + 2] = (a01 * a12 - a02 * a11) * r
+    Ainv[oi + 3] = c01 * r
+    Ainv[oi + 4] = (a00 * a22 - a02 * a20) * r
+    Ainv[oi + 5] = (a02 * a10 - a00 * a12) * r
+    Ainv[oi + 6] = c02 * r
+    Ainv[oi + 7] = (a01 * a20 - a00 * a21) * r
+    Ainv[oi + 8] = (a00 * a11 - a01 * a10) * r
+    return True
+
+
+@njit(cache=True, inline="always")
 def invert_at(
     A: np.ndarray, oa: int, n: int, Ainv: np.ndarray, oi: int, work: np.ndarray, ow: int
 ) -> float:
     """:func:`invert` with every matrix addressed by offset (hot-loop form)."""
+    if n == 3:
+        # The ship's case, by cofactors: branch-free, a third of the cost of the pivoted
+        # elimination in the law (n is a compile-time constant there, so this test folds).
+        if not _invert3_at(A, oa, Ainv, oi):
+            return 0.0
+        return _rcond_at(A, oa, n, Ainv, oi)
     for i in range(n * n):
         work[ow + i] = A[oa + i]
         Ainv[oi + i] = 0.0
@@ -132,19 +188,7 @@ def invert_at(
                     for j in range(n):
                         work[ow + r * n + j] -= fac * work[ow + col * n + j]
                         Ainv[oi + r * n + j] -= fac * Ainv[oi + col * n + j]
-    norm_a = 0.0
-    norm_i = 0.0
-    for j in range(n):
-        sa = 0.0
-        si = 0.0
-        for i in range(n):
-            sa += abs(A[oa + i * n + j])
-            si += abs(Ainv[oi + i * n + j])
-        norm_a = max(norm_a, sa)
-        norm_i = max(norm_i, si)
-    if norm_a == 0.0 or norm_i == 0.0 or not np.isfinite(norm_i):
-        return 0.0
-    return 1.0 / (norm_a * norm_i)
+    return _rcond_at(A, oa, n, Ainv, oi)
 
 
 @njit(cache=True)

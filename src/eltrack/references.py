@@ -52,7 +52,7 @@ class Reference:
         return out.reshape(len(times), 3, self.n)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def circle_kernel(t: float, params: np.ndarray, out: np.ndarray) -> None:
     """The paper's circle (Section 4): ``p_d = [c_x + R cos wt, c_y + R sin wt, wt + psi_0]``."""
     radius = params[0]
@@ -98,7 +98,7 @@ def circle_reference(
     return Reference(name="circle", n=3, params=params, kernel=circle_kernel)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sinusoid_kernel(t: float, params: np.ndarray, out: np.ndarray) -> None:
     """Per coordinate ``p_d,i = o_i + a_i sin(w_i t + phi_i)`` with analytic derivatives.
 
@@ -155,7 +155,7 @@ def sinusoid_reference(
     return Reference(name="sinusoid", n=n, params=params, kernel=sinusoid_kernel)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def figure_eight_kernel(t: float, params: np.ndarray, out: np.ndarray) -> None:
     """Figure-eight ``x = c_x + A sin(wt)``, ``y = c_y + B sin(2wt)``, heading the tangent.
 

@@ -138,7 +138,7 @@ def _disturbance(t, params, i):
     return o + a * np.sin(w * t) + b * np.cos(w * t)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def arm2_rhs(t, x, tau, params, xdot):
     """Eq. (1) for the arm: ``q'' = D^-1 (tau - V v - G - d)`` with D inverted in closed form."""
     q1 = x[0]

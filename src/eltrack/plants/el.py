@@ -146,7 +146,7 @@ def el_acceleration(t, x, tau, params, buf, n, xdot):
         xdot[n + i] /= f_d
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def el_output(x, params, p, v):
     """Generalized coordinates of an EL plant: the native state is ``[p; v]``."""
     n = p.shape[0]
@@ -155,7 +155,7 @@ def el_output(x, params, p, v):
         v[i] = x[n + i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def el_actuator(x, tau, params, u):
     """Fully actuated in its own coordinates: the joints apply ``tau`` itself."""
     for i in range(tau.shape[0]):

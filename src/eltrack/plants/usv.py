@@ -224,7 +224,7 @@ def _coriolis_damping_force(u, v, r, params):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def usv_rhs(t, x, tau, params, xdot):
     """Eq. (29) with ``tau_b = J(psi)^T tau``: kinematics and body-frame dynamics."""
     c = np.cos(x[2])
@@ -251,7 +251,7 @@ def body_disturbance(plant: Plant, t: float) -> np.ndarray:
     return np.array(_disturbance(float(t), plant.params))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def usv_output(x, params, p, v):
     """Generalized coordinates (notes §2): ``p = eta``, ``v = J(psi) nu``."""
     c = np.cos(x[2])
@@ -264,7 +264,7 @@ def usv_output(x, params, p, v):
     v[2] = x[5]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def usv_actuator(x, tau, params, u):
     """Body-frame force by virtual work (notes §2): ``tau_b = J(psi)^T tau_e``."""
     c = np.cos(x[2])

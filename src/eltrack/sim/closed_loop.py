@@ -416,7 +416,11 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled):
     )
     if compiled:
         cache = cacheable(kernels)
-        rhs_fn = njit(cache=cache)(specialize(_rhs_template, space))
+        # The law is inlined into the right-hand side at numba's IR level: its array
+        # arguments then need no reference counting at the call, and the right-hand side
+        # compiles with the law's FMA contraction (no other fast-math flag).
+        space["controller_kernel"] = njit(inline="always")(_python_version(kernels[4]))
+        rhs_fn = njit(cache=cache, fastmath={"contract"})(specialize(_rhs_template, space))
         space["rhs"] = rhs_fn
         space["sample"] = njit(inline="always")(specialize(_sample_template, space))
         # The step and the re-recording are inlined into the driver at the numba IR level, so
