@@ -27,7 +27,7 @@ __all__ = ["ControllerStepper", "ControllerStoppedError"]
 
 # Globals of the template, bound by ``specialize``; placeholders.
 N = NC = 0
-reference_kernel = controller_kernel = borrow_fn = None
+reference_kernel = controller_kernel = controller_monitor = borrow_fn = None
 
 
 def _step_template(t, dt, p, v, R, C, state, work, rates, ref, tau, out):
@@ -42,6 +42,7 @@ def _step_template(t, dt, p, v, R, C, state, work, rates, ref, tau, out):
     status = controller_kernel(t, p, v, ref, state, C, work, tau, rates, out)
     if status != 0:
         return status
+    controller_monitor(state, C, out)
     for i in range(N):
         if not np.isfinite(tau[i]):
             return NONFINITE_CONTROL
@@ -51,17 +52,19 @@ def _step_template(t, dt, p, v, R, C, state, work, rates, ref, tau, out):
 
 
 @lru_cache(maxsize=32)
-def _compiled_step(reference_kernel: Any, controller_kernel: Any, n: int, nc: int) -> Any:
+def _compiled_step(
+    reference_kernel: Any, controller_kernel: Any, controller_monitor: Any, n: int, nc: int
+) -> Any:
     space = {
         "reference_kernel": reference_kernel,
         "controller_kernel": controller_kernel,
+        "controller_monitor": controller_monitor,
         "borrow_fn": borrow,
         "N": n,
         "NC": nc,
     }
-    return njit(cache=cacheable((reference_kernel, controller_kernel)))(
-        specialize(_step_template, space)
-    )
+    kernels = (reference_kernel, controller_kernel, controller_monitor)
+    return njit(cache=cacheable(kernels))(specialize(_step_template, space))
 
 
 class ControllerStoppedError(RuntimeError):
@@ -98,7 +101,13 @@ class ControllerStepper:
         self.reference = reference
         self.dt = float(dt)
         n = controller.n
-        self._fn = _compiled_step(reference.kernel, controller.kernel, n, controller.state_size)
+        self._fn = _compiled_step(
+            reference.kernel,
+            controller.kernel,
+            controller.monitor_kernel,
+            n,
+            controller.state_size,
+        )
         self.state = controller.initial_state.astype(np.float64).copy()
         self._work = np.zeros(max(controller.work_size, 1))
         self._rates = np.zeros(max(controller.state_size, 1))

@@ -12,7 +12,9 @@ plant (notes §5):
   ``out[-1]`` holds the offending value (an rcond, a loop gain).
 
 Monitors are quantities the metrics of notes §7 track; a controller without such a quantity
-writes NaN.
+writes NaN. Monitors that depend on the controller state alone may instead come from an
+optional second kernel, ``monitor(state, params, out)``, which the simulator calls only at
+recorded samples: the three intermediate RK4 stages of a step do not need them.
 """
 
 from __future__ import annotations
@@ -21,9 +23,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 __all__ = [
     "Controller",
+    "no_monitor",
     "gain_matrix",
     "StateBlock",
     "MONITORS",
@@ -74,6 +78,11 @@ class StateBlock:
     units: str = "1"
 
 
+@njit(cache=True, inline="always")
+def no_monitor(state, params, out):
+    """The ``monitor`` kernel of a controller whose law writes all its monitors itself."""
+
+
 @dataclass(frozen=True)
 class Controller:
     """A compiled controller.
@@ -92,6 +101,9 @@ class Controller:
         Initial controller state (may be empty).
     work_size : int
         Length of the scratch array the kernel needs.
+    monitor : numba dispatcher, optional
+        ``monitor(state, params, out)``: the monitors that depend on the state alone (see the
+        module docstring); None when the kernel writes every monitor.
     state_blocks : tuple of StateBlock
         Layout of the state, in order.
     metadata : dict
@@ -106,6 +118,12 @@ class Controller:
     work_size: int
     state_blocks: tuple[StateBlock, ...] = ()
     metadata: dict = field(default_factory=dict)
+    monitor: Any = None
+
+    @property
+    def monitor_kernel(self) -> Any:
+        """The ``monitor`` kernel, or the no-op one."""
+        return no_monitor if self.monitor is None else self.monitor
 
     @property
     def state_size(self) -> int:
@@ -153,6 +171,7 @@ class Controller:
             sdot,
             out,
         )
+        self.monitor_kernel(np.ascontiguousarray(state, float), self.params, out)
         return int(status), tau, sdot, out
 
 

@@ -16,11 +16,11 @@ import numpy as np
 from numba import njit
 
 from ..linalg import dot_at, invert, invert_at, matvec_at, norm2_at
-from ..nn.rbf import RBFNetwork, rbf_activate_at, rbf_squared_distances_in
+from ..nn.rbf import RBFNetwork, rbf_features
 from ..specialize import specialize
 from .base import LOOP_GAIN, OK, SINGULAR_C2, Controller, StateBlock, gain_matrix
 
-__all__ = ["loop_root", "ranb_controller", "ranb_kernel", "solve_loop"]
+__all__ = ["loop_root", "ranb_controller", "ranb_kernel", "ranb_monitor", "solve_loop"]
 
 # Header of the parameter vector.
 _N, _Q, _SIGMA, _GTAU, _GD, _USE_NET, _ADAPT, _USE_PSI, _RCOND, _GUARD = range(10)
@@ -96,10 +96,9 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     w_a = 3 * n
     w_b = 4 * n
     w_f = 5 * n
-    w_Z = 6 * n
-    w_inv = 8 * n
-    w_lu = 8 * n + nn
-    w_h = 8 * n + 2 * nn
+    w_inv = 6 * n
+    w_lu = 6 * n + nn
+    w_h = 6 * n + 2 * nn
 
     # (8), (13), (14): z1 = p - p_d, alpha = -K1 z1 + p_d', z2 = v - alpha.
     for i in range(n):
@@ -133,11 +132,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
         work[w_b + i] *= scale
     c = lam_d
     if use_net:
-        for i in range(n):
-            work[w_Z + i] = p[i]
-            work[w_Z + n + i] = v[i]
-        rbf_squared_distances_in(work, w_Z, 2 * n, params, oCen, q, w_h)
-        rbf_activate_at(params, oW2, q, work, w_h)
+        rbf_features(p, n, v, n, params, oCen, oW2, q, work, w_h)
         c += dot_at(cs, oW, work, w_h, q)
     loop_gain = 0.0
     lam_used = lam_tau
@@ -172,11 +167,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
             tau[i] = work[w_a + i]
     ntau = norm2_at(tau, 0, n)
 
-    out[om + 0] = norm2_at(cs, oC1, nn)
-    out[om + 1] = norm2_at(cs, oC2, nn)
-    out[om + 2] = norm2_at(cs, oW, q)
-    out[om + 3] = lam_tau
-    out[om + 4] = lam_d
+    # Monitors 0-4 depend on the state alone: ranb_monitor writes them, at samples only.
     out[om + 6] = loop_gain
     out[om + 7] = lam_used * ntau + c  # the bracket of Ψ; σ times it is Δ(σ) of (26)
     out[ofault] = 0.0
@@ -199,6 +190,20 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     cs_dot[2 * nn + q] = params[_GTAU] * nz2 * ntau  # (20)
     cs_dot[2 * nn + q + 1] = params[_GD] * nz2  # (21)
     return OK
+
+
+@njit(cache=True)
+def ranb_monitor(cs, params, out):
+    """Monitors 0-4 (see ``MONITORS``): the norms of Ĉ1, Ĉ2, Ŵ and the two robust gains."""
+    n = int(params[_N])
+    q = int(params[_Q])
+    nn = n * n
+    om = 2 * n
+    out[om + 0] = norm2_at(cs, 0, nn)
+    out[om + 1] = norm2_at(cs, nn, nn)
+    out[om + 2] = norm2_at(cs, 2 * nn, q)
+    out[om + 3] = cs[2 * nn + q]
+    out[om + 4] = cs[2 * nn + q + 1]
 
 
 @cache
@@ -338,8 +343,9 @@ def ranb_controller(
         n=n,
         params=params,
         kernel=ranb_kernel(n, q),
+        monitor=ranb_monitor,
         initial_state=state0,
-        work_size=8 * n + 2 * n * n + q,
+        work_size=6 * n + 2 * n * n + q,
         state_blocks=blocks,
         metadata={
             "K1": K1m.tolist(),

@@ -18,13 +18,7 @@ from llvmlite import ir as llvm_ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-__all__ = [
-    "RBFNetwork",
-    "exp_nonpositive",
-    "rbf_activate_at",
-    "rbf_features_at",
-    "rbf_squared_distances_in",
-]
+__all__ = ["RBFNetwork", "exp_nonpositive", "rbf_features"]
 
 _LOG2E = 1.4426950408889634
 # ln 2 split so that k * _LN2_HI is exact for |k| < 2^21 (Cody and Waite, 1980).
@@ -51,6 +45,33 @@ def _float64_from_bits(typingctx, bits):
 # numba then drops its negative-index wraparound and the loop vectorizes (measured: the
 # out-of-line form ran scalar with a wraparound test per element).
 @njit(cache=True, fastmath={"contract"}, inline="always")
+def _exp_nonpositive(x):
+    """``exp(x)`` for one argument, clamped at -700 (see the module docstring)."""
+    xi = max(x, _EXP_FLOOR)
+    k = np.floor(xi * _LOG2E + 0.5)
+    r = (xi - k * _LN2_HI) - k * _LN2_LO
+    p = 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    return p * _float64_from_bits((np.int64(k) + 1023) << 52)
+
+
+# FMA contraction only: it changes no result beyond rounding and lets the polynomial fuse.
+# Inlined at numba's IR level into its callers, so the offsets become the callers' constants:
+# numba then drops its negative-index wraparound and the loop vectorizes (measured: the
+# out-of-line form ran scalar with a wraparound test per element).
+@njit(cache=True, fastmath={"contract"}, inline="always")
 def exp_nonpositive(x, ox, out, oo, m):
     """``out[oo+i] = exp(x[ox+i])`` for ``i < m``, arguments clamped at -700.
 
@@ -58,62 +79,36 @@ def exp_nonpositive(x, ox, out, oo, m):
     method.
     """
     for i in range(m):
-        xi = max(x[ox + i], _EXP_FLOOR)
-        k = np.floor(xi * _LOG2E + 0.5)
-        r = (xi - k * _LN2_HI) - k * _LN2_LO
-        p = 1.0 / 6227020800.0
-        p = p * r + 1.0 / 479001600.0
-        p = p * r + 1.0 / 39916800.0
-        p = p * r + 1.0 / 3628800.0
-        p = p * r + 1.0 / 362880.0
-        p = p * r + 1.0 / 40320.0
-        p = p * r + 1.0 / 5040.0
-        p = p * r + 1.0 / 720.0
-        p = p * r + 1.0 / 120.0
-        p = p * r + 1.0 / 24.0
-        p = p * r + 1.0 / 6.0
-        p = p * r + 0.5
-        p = p * r + 1.0
-        p = p * r + 1.0
-        out[oo + i] = p * _float64_from_bits((np.int64(k) + 1023) << 52)
+        out[oo + i] = _exp_nonpositive(x[ox + i])
 
 
 @njit(cache=True, fastmath={"contract"}, inline="always")
-def rbf_squared_distances_in(buf, oz, m, params, oc, q, oh):
-    """``buf[oh+l] = |Z - d_l|^2`` for every node l, with ``Z = buf[oz:oz+m]``.
+def rbf_features(a, na, b, nb, params, oc, ow, q, h, oh):
+    """Eq. (10), ``h_l(Z) = exp(-|Z - d_l|^2 / g_l^2)``, for ``Z = [a[:na]; b[:nb]]``.
 
-    The loop over nodes is innermost and runs along the transposed centers, so it
-    vectorizes; each node's sum still runs over components in order 0..m-1.
+    The law passes ``a = p`` and ``b = v`` as they are. Centers transposed at
+    ``params[oc:oc+(na+nb)*q]``, ``1/g_l^2`` at ``params[ow:ow+q]``; the features go to
+    ``h[oh:oh+q]``, which must be another array than ``a`` and ``b``: the compiler can then
+    vectorize the loop over nodes (measured: with ``Z`` in the same buffer as ``h`` it ran
+    scalar, and accumulating one input component at a time over all nodes was a quarter
+    slower). Each node's sum runs over the components in order.
     """
-    z = buf[oz]
     for node in range(q):
-        d = z - params[oc + node]
-        buf[oh + node] = d * d
-    for k in range(1, m):
-        z = buf[oz + k]
-        for node in range(q):
-            d = z - params[oc + k * q + node]
-            buf[oh + node] += d * d
-
-
-@njit(cache=True, fastmath={"contract"}, inline="always")
-def rbf_activate_at(params, ow, q, h, oh):
-    """Turn squared distances in ``h[oh:oh+q]`` into eq. (10)'s ``exp(-d^2 / g_l^2)``."""
-    for node in range(q):
-        h[oh + node] *= -params[ow + node]
+        s = 0.0
+        for k in range(na):
+            d = a[k] - params[oc + k * q + node]
+            s += d * d
+        for k in range(nb):
+            d = b[k] - params[oc + (na + k) * q + node]
+            s += d * d
+        h[oh + node] = -s * params[ow + node]
+    # The exponential in a loop of its own: fused into the distance loop it ran slower.
     exp_nonpositive(h, oh, h, oh, q)
 
 
 @njit(cache=True)
-def rbf_features_at(buf, m, params, oc, ow, q):
-    """Eq. (10), ``h_l(Z) = exp(-|Z - d_l|^2 / g_l^2)``, in one buffer.
-
-    ``buf[0:m]`` holds ``Z``; the features go to ``buf[m:m+q]``. Centers transposed at
-    ``params[oc:oc+m*q]``, ``1/g_l^2`` at ``params[ow:ow+q]``: the layout and the functions
-    the law itself uses.
-    """
-    rbf_squared_distances_in(buf, 0, m, params, oc, q, m)
-    rbf_activate_at(params, ow, q, buf, m)
+def _features(Z, m, packed, q, h):
+    rbf_features(Z, m, Z, 0, packed, 0, m * q, q, h, 0)
 
 
 @dataclass(frozen=True)
@@ -186,7 +181,7 @@ class RBFNetwork:
         return int(self.centers.shape[1])
 
     def packed(self) -> np.ndarray:
-        """``[centers transposed (m*q), 1/g^2 (q)]``, the layout :func:`rbf_features_at` reads."""
+        """``[centers transposed (m*q), 1/g^2 (q)]``, the layout :func:`rbf_features` reads."""
         return np.concatenate([self.centers.T.ravel(), 1.0 / self.widths**2])
 
     def features(self, Z: np.ndarray) -> np.ndarray:
@@ -195,7 +190,6 @@ class RBFNetwork:
         if Z.shape != (self.input_size,):
             raise ValueError(f"RBF input must have {self.input_size} entries")
         q, m = self.nodes, self.input_size
-        buf = np.zeros(m + q)
-        buf[:m] = Z
-        rbf_features_at(buf, m, self.packed(), 0, m * q, q)
-        return buf[m : m + q].copy()
+        h = np.empty(q)
+        _features(Z, m, self.packed(), q, h)
+        return h

@@ -252,6 +252,7 @@ def build_closed_loop(
         plant.actuator,
         reference.kernel,
         controller.kernel,
+        controller.monitor_kernel,
     )
     if compiled is None:
         compiled = all(_is_compiled(k) for k in kernels)
@@ -270,6 +271,7 @@ def build_closed_loop(
 # module-level values are placeholders and are never used.
 N = NU = NX = NY = O_REF = O_OUT = OUT_SIZE = O_P = O_U = O_Z1 = O_MON = FAULT = 0
 plant_rhs = plant_output = plant_actuator = reference_kernel = controller_kernel = None
+controller_monitor = None
 rhs = sample = step = keep_last = borrow_fn = accumulate_fn = None
 
 
@@ -294,14 +296,17 @@ def _rhs_template(t, y, ydot, args):
 
 
 def _sample_template(t, y, ydot, args):
-    """:func:`_rhs_template` at a recorded sample, with the actuator force in ``aux``.
+    """:func:`_rhs_template` at a recorded sample, with the actuator force and the
+    controller's state monitors in ``aux``.
 
-    Only samples record the actuator force, so the intermediate RK4 stages skip it (for the
-    ship, one rotation fewer per stage).
+    Only samples record them, so the intermediate RK4 stages skip both (for the ship, one
+    rotation fewer per stage; for the law, the norms of its estimates).
     """
     status = rhs(t, y, ydot, args)
     if status == 0:
-        plant_actuator(y[0:NX], args[4][0:N], args[0], args[4][N : N + NU])
+        aux = args[4]
+        plant_actuator(y[0:NX], aux[0:N], args[0], aux[N : N + NU])
+        controller_monitor(y[NX:NY], args[2], aux[O_OUT : O_OUT + OUT_SIZE])
     return status
 
 
@@ -388,6 +393,7 @@ _KERNEL_NAMES = (
     "plant_actuator",
     "reference_kernel",
     "controller_kernel",
+    "controller_monitor",
 )
 
 
