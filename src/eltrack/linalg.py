@@ -8,9 +8,40 @@ the cost at this size; these kernels work in caller-provided storage instead.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from llvmlite import ir as llvm_ir
+from numba import njit, types
+from numba.extending import intrinsic
 
-__all__ = ["invert", "invert_at", "matvec", "matvec_at", "norm2", "norm2_at", "dot", "dot_at"]
+__all__ = [
+    "dot",
+    "dot_at",
+    "fma",
+    "invert",
+    "invert_at",
+    "matvec",
+    "matvec_at",
+    "norm2",
+    "norm2_at",
+]
+
+
+@intrinsic
+def fma(typingctx, a, b, c):
+    """``a * b + c`` with one rounding (LLVM's ``fma``), for compiled code.
+
+    The hot loop fuses its multiply-adds by request rather than by a fast-math flag: with
+    contraction left to the compiler, a batch kernel that inlines the closed loop could fuse
+    differently from a single run and their results would differ in the last bits.
+    """
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        double = llvm_ir.DoubleType()
+        fnty = llvm_ir.FunctionType(double, [double, double, double])
+        fn = builder.module.declare_intrinsic("llvm.fma", [double], fnty)
+        return builder.call(fn, args)
+
+    return sig, codegen
 
 
 @njit(cache=True)
@@ -63,13 +94,13 @@ def dot_at(x: np.ndarray, ox: int, y: np.ndarray, oy: int, m: int) -> float:
     s3 = 0.0
     i = 0
     while i + 4 <= m:
-        s0 += x[ox + i] * y[oy + i]
-        s1 += x[ox + i + 1] * y[oy + i + 1]
-        s2 += x[ox + i + 2] * y[oy + i + 2]
-        s3 += x[ox + i + 3] * y[oy + i + 3]
+        s0 = fma(x[ox + i], y[oy + i], s0)
+        s1 = fma(x[ox + i + 1], y[oy + i + 1], s1)
+        s2 = fma(x[ox + i + 2], y[oy + i + 2], s2)
+        s3 = fma(x[ox + i + 3], y[oy + i + 3], s3)
         i += 4
     while i < m:
-        s0 += x[ox + i] * y[oy + i]
+        s0 = fma(x[ox + i], y[oy + i], s0)
         i += 1
     return (s0 + s1) + (s2 + s3)
 
@@ -89,7 +120,7 @@ def matvec_at(
         s = 0.0
         base = oa + i * n
         for j in range(n):
-            s += A[base + j] * x[ox + j]
+            s = fma(A[base + j], x[ox + j], s)
         out[oo + i] = s
 
 

@@ -37,7 +37,8 @@ def loop_root(ee: float, ef: float, ff: float) -> tuple[float, float]:
     ``s = -1`` when ``|f| >= 1`` (no bounded force exists).
     """
     fn = np.sqrt(ff)
-    if fn >= 1.0:
+    # Tested on |f|^2 so the branch does not wait for the square root (same condition).
+    if ff >= 1.0:
         return -1.0, fn
     one_m = 1.0 - ff
     root = np.sqrt(ef * ef + one_m * ee)
@@ -209,10 +210,8 @@ def ranb_monitor(cs, params, out):
 @cache
 def ranb_kernel(n: int, q: int) -> Any:
     """The compiled law for n coordinates and q nodes (cached on disk per (n, q))."""
-    # FMA contraction only (no reassociation): the inlined RBF and exponential loops keep
-    # their fused form, and no result changes beyond rounding.
     template = specialize(_ranb_template, {"N": int(n), "Q": int(q)})
-    return njit(cache=True, fastmath={"contract"})(template)
+    return njit(cache=True)(template)
 
 
 def ranb_controller(

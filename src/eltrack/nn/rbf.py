@@ -18,6 +18,8 @@ from llvmlite import ir as llvm_ir
 from numba import njit, types
 from numba.extending import intrinsic
 
+from ..linalg import fma as _fma
+
 __all__ = ["RBFNetwork", "exp_nonpositive", "rbf_features"]
 
 _LOG2E = 1.4426950408889634
@@ -40,38 +42,55 @@ def _float64_from_bits(typingctx, bits):
     return sig, codegen
 
 
-# FMA contraction only: it changes no result beyond rounding and lets the polynomial fuse.
+@intrinsic
+def _prefer_wide_vectors(typingctx):
+    """Let the compiler vectorize the enclosing function with 512-bit registers.
+
+    LLVM vectorizes for 256-bit registers by default on CPUs with AVX-512 (a tuning choice
+    against frequency drops on older parts); the network's exponentials are throughput
+    bound, so twice the width halves their cost. Function attributes only: on a CPU without
+    512-bit registers they change nothing.
+    """
+    sig = types.none()
+
+    def codegen(context, builder, signature, args):
+        attributes = builder.function.attributes
+        # llvmlite validates only its list of keyword attributes; LLVM reads these string
+        # attributes from the function definition.
+        set.add(attributes, '"prefer-vector-width"="512"')
+        set.add(attributes, '"min-legal-vector-width"="512"')
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
 # Inlined at numba's IR level into its callers, so the offsets become the callers' constants:
 # numba then drops its negative-index wraparound and the loop vectorizes (measured: the
 # out-of-line form ran scalar with a wraparound test per element).
-@njit(cache=True, fastmath={"contract"}, inline="always")
+@njit(cache=True, inline="always")
 def _exp_nonpositive(x):
     """``exp(x)`` for one argument, clamped at -700 (see the module docstring)."""
     xi = max(x, _EXP_FLOOR)
-    k = np.floor(xi * _LOG2E + 0.5)
-    r = (xi - k * _LN2_HI) - k * _LN2_LO
+    k = np.floor(_fma(xi, _LOG2E, 0.5))
+    r = _fma(-k, _LN2_LO, _fma(-k, _LN2_HI, xi))
     p = 1.0 / 6227020800.0
-    p = p * r + 1.0 / 479001600.0
-    p = p * r + 1.0 / 39916800.0
-    p = p * r + 1.0 / 3628800.0
-    p = p * r + 1.0 / 362880.0
-    p = p * r + 1.0 / 40320.0
-    p = p * r + 1.0 / 5040.0
-    p = p * r + 1.0 / 720.0
-    p = p * r + 1.0 / 120.0
-    p = p * r + 1.0 / 24.0
-    p = p * r + 1.0 / 6.0
-    p = p * r + 0.5
-    p = p * r + 1.0
-    p = p * r + 1.0
+    p = _fma(p, r, 1.0 / 479001600.0)
+    p = _fma(p, r, 1.0 / 39916800.0)
+    p = _fma(p, r, 1.0 / 3628800.0)
+    p = _fma(p, r, 1.0 / 362880.0)
+    p = _fma(p, r, 1.0 / 40320.0)
+    p = _fma(p, r, 1.0 / 5040.0)
+    p = _fma(p, r, 1.0 / 720.0)
+    p = _fma(p, r, 1.0 / 120.0)
+    p = _fma(p, r, 1.0 / 24.0)
+    p = _fma(p, r, 1.0 / 6.0)
+    p = _fma(p, r, 0.5)
+    p = _fma(p, r, 1.0)
+    p = _fma(p, r, 1.0)
     return p * _float64_from_bits((np.int64(k) + 1023) << 52)
 
 
-# FMA contraction only: it changes no result beyond rounding and lets the polynomial fuse.
-# Inlined at numba's IR level into its callers, so the offsets become the callers' constants:
-# numba then drops its negative-index wraparound and the loop vectorizes (measured: the
-# out-of-line form ran scalar with a wraparound test per element).
-@njit(cache=True, fastmath={"contract"}, inline="always")
+@njit(cache=True, inline="always")
 def exp_nonpositive(x, ox, out, oo, m):
     """``out[oo+i] = exp(x[ox+i])`` for ``i < m``, arguments clamped at -700.
 
@@ -82,7 +101,7 @@ def exp_nonpositive(x, ox, out, oo, m):
         out[oo + i] = _exp_nonpositive(x[ox + i])
 
 
-@njit(cache=True, fastmath={"contract"}, inline="always")
+@njit(cache=True, inline="always")
 def rbf_features(a, na, b, nb, params, oc, ow, q, h, oh):
     """Eq. (10), ``h_l(Z) = exp(-|Z - d_l|^2 / g_l^2)``, for ``Z = [a[:na]; b[:nb]]``.
 
@@ -93,14 +112,15 @@ def rbf_features(a, na, b, nb, params, oc, ow, q, h, oh):
     scalar, and accumulating one input component at a time over all nodes was a quarter
     slower). Each node's sum runs over the components in order.
     """
+    _prefer_wide_vectors()
     for node in range(q):
         s = 0.0
         for k in range(na):
             d = a[k] - params[oc + k * q + node]
-            s += d * d
+            s = _fma(d, d, s)
         for k in range(nb):
             d = b[k] - params[oc + (na + k) * q + node]
-            s += d * d
+            s = _fma(d, d, s)
         h[oh + node] = -s * params[ow + node]
     # The exponential in a loop of its own: fused into the distance loop it ran slower.
     exp_nonpositive(h, oh, h, oh, q)

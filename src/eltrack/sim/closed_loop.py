@@ -310,6 +310,15 @@ def _sample_template(t, y, ydot, args):
     return status
 
 
+@njit(inline="always")
+def record(rec_y, rec_aux, j, y, aux):
+    """Row j of the records: element loops, as numba's slice assignment copies scalar."""
+    for i in range(y.shape[0]):
+        rec_y[j, i] = y[i]
+    for i in range(aux.shape[0]):
+        rec_aux[j, i] = aux[i]
+
+
 def _keep_last_template(k, dt, y, args, work, rec_y, rec_aux, record_every):
     """Re-record the last valid sample of a stopped run when decimation skipped it.
 
@@ -317,9 +326,7 @@ def _keep_last_template(k, dt, y, args, work, rec_y, rec_aux, record_every):
     """
     if k % record_every != 0:
         sample(k * dt, y, work[4], args)
-        j = k // record_every + 1
-        rec_y[j, :] = y
-        rec_aux[j, :] = args[4]
+        record(rec_y, rec_aux, k // record_every + 1, y, args[4])
 
 
 def _advance_template(
@@ -359,31 +366,38 @@ def _advance_template(
         if status != 0:
             fault = aux[FAULT]
             if k > 0:
-                y[:] = y_prev
+                for i in range(NY):
+                    y[i] = y_prev[i]
                 keep_last(k - 1, dt, y, args, work, rec_y, rec_aux, record_every)
             aux[FAULT] = fault
             return status, k
         accumulate_fn(acc, t, aux, N, NU, O_U, O_Z1, O_MON, t_late)
         if k % record_every == 0:
-            j = k // record_every
-            rec_y[j, :] = y
-            rec_aux[j, :] = aux
+            record(rec_y, rec_aux, k // record_every, y, aux)
         if k >= n_steps:
             return OK, k + 1
         status = step(t, y, dt, k1, args, work, y_new)
         if status == 0:
+            # A branch-free test first (it vectorizes); the offending entry is looked up
+            # only when there is one.
+            bad = False
             for i in range(NY):
-                if not np.isfinite(y_new[i]):
-                    status = NONFINITE_STATE
-                    aux[FAULT] = y_new[i]
-                    break
+                bad |= not np.isfinite(y_new[i])
+            if bad:
+                status = NONFINITE_STATE
+                for i in range(NY):
+                    if not np.isfinite(y_new[i]):
+                        aux[FAULT] = y_new[i]
+                        break
         if status != 0:
             fault = aux[FAULT]
             keep_last(k, dt, y, args, work, rec_y, rec_aux, record_every)
             aux[FAULT] = fault
             return status, k + 1
-        y_prev[:] = y
-        y[:] = y_new
+        # Element loops, not slice assignment: numba's broadcasting copy runs scalar.
+        for i in range(NY):
+            y_prev[i] = y[i]
+            y[i] = y_new[i]
     return OK, k_stop
 
 
@@ -423,10 +437,12 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled):
     if compiled:
         cache = cacheable(kernels)
         # The law is inlined into the right-hand side at numba's IR level: its array
-        # arguments then need no reference counting at the call, and the right-hand side
-        # compiles with the law's FMA contraction (no other fast-math flag).
+        # arguments then need no reference counting at the call. No fast-math flag anywhere
+        # (the network's multiply-adds are fused explicitly): with FMA contraction left to
+        # the compiler, a batch that inlines this code could round differently from a
+        # single run.
         space["controller_kernel"] = njit(inline="always")(_python_version(kernels[4]))
-        rhs_fn = njit(cache=cache, fastmath={"contract"})(specialize(_rhs_template, space))
+        rhs_fn = njit(cache=cache)(specialize(_rhs_template, space))
         space["rhs"] = rhs_fn
         space["sample"] = njit(inline="always")(specialize(_sample_template, space))
         # The step and the re-recording are inlined into the driver at the numba IR level, so
