@@ -195,3 +195,33 @@ def test_loop_guard_projects_lambda_tau_in_psi_only(plant, network, reference, r
             np.testing.assert_allclose(rates[-2], 1e-3 * np.linalg.norm(z2) * np.linalg.norm(tau))
     with pytest.raises(ValueError, match="loop_guard"):
         ranb_controller(3, network, loop_guard=1.0)
+
+
+def test_kept_inverse_follows_the_estimate(controller, plant, reference, rng):
+    """One work array across calls (as in a run) gives the forces of fresh work each time,
+    whether Ĉ2 changes between the calls or not, singular Ĉ2 included."""
+    n = controller.n
+    work = np.zeros(controller.work_size)
+
+    def force(state, p, v, ref, w):
+        tau = np.empty(n)
+        sdot = np.empty(controller.state_size)
+        out = np.empty(controller.out_size)
+        status = controller.kernel(1.0, p, v, ref, state, controller.params, w, tau, sdot, out)
+        return status, tau, out[-1]
+
+    ref = np.concatenate(reference(1.0))
+    p = ref[:3] + 0.1
+    v = ref[3:6] - 0.2
+    C1, C2, W, lt, ld = _random_state(rng, plant)
+    states = []
+    for C2_k in (C2, C2, C2 + 1e-3 * rng.normal(size=(3, 3)), np.zeros((3, 3)), C2):
+        states.append(np.concatenate([C1.ravel(), C2_k.ravel(), W, [lt, ld]]))
+    for state in states:
+        kept = force(state, p, v, ref, work)
+        fresh = force(state, p, v, ref, np.zeros(controller.work_size))
+        assert kept[0] == fresh[0]
+        if kept[0] == OK:
+            np.testing.assert_array_equal(kept[1], fresh[1])
+        else:
+            assert kept[0] == SINGULAR_C2 and kept[2] == fresh[2]

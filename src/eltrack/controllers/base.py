@@ -9,7 +9,10 @@ plant (notes §5):
 - ``tau`` receives the generalized force, ``state_dot`` the rates of the controller state;
 - ``out`` receives ``[z1 (n), z2 (n), monitors (len(MONITORS)), fault value]``;
 - ``status`` is ``OK`` or a code naming why the law cannot produce a force, in which case
-  ``out[-1]`` holds the offending value (an rcond, a loop gain).
+  ``out[-1]`` holds the offending value (an rcond, a loop gain);
+- ``work`` is the kernel's scratch, zeroed at the start of a run and kept between its calls:
+  a kernel may keep there values that are a pure function of its inputs, with the inputs
+  they belong to (the law keeps the inverse of Ĉ2).
 
 Monitors are quantities the metrics of notes §7 track; a controller without such a quantity
 writes NaN. Monitors that depend on the controller state alone may instead come from an
@@ -158,7 +161,7 @@ class Controller:
         tau = np.empty(n)
         sdot = np.empty(self.state_size)
         out = np.empty(self.out_size)
-        work = np.empty(max(self.work_size, 1))
+        work = np.zeros(max(self.work_size, 1))
         status = self.kernel(
             float(t),
             np.ascontiguousarray(p, float),

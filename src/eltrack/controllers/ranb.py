@@ -100,6 +100,8 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     w_inv = 6 * n
     w_lu = 6 * n + nn
     w_h = 6 * n + 2 * nn
+    w_key = 6 * n + 2 * nn + q
+    w_rc = 6 * n + 3 * nn + q
 
     # (8), (13), (14): z1 = p - p_d, alpha = -K1 z1 + p_d', z2 = v - alpha.
     for i in range(n):
@@ -119,7 +121,19 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
         omega = -work[w_tmp + i] + work[w_tmp2 + i] + ref[2 * n + i]
         work[w_rhs + i] = -out[oz1 + i] + omega + work[w_a + i] - work[w_b + i]
 
-    rcond = invert_at(cs, oC2, n, work, w_inv, work, w_lu)
+    # Ĉ2 changes only while the law adapts: in the dead-zone every stage sees the same
+    # estimate, so its inverse and rcond are kept in work with the entries they belong to
+    # (a key of zeros in fresh work belongs to the singular Ĉ2 = 0, rcond 0: also right).
+    same = True
+    for i in range(nn):
+        same &= work[w_key + i] == cs[oC2 + i]
+    if same:
+        rcond = work[w_rc]
+    else:
+        rcond = invert_at(cs, oC2, n, work, w_inv, work, w_lu)
+        for i in range(nn):
+            work[w_key + i] = cs[oC2 + i]
+        work[w_rc] = rcond
     if not rcond > params[_RCOND]:
         out[ofault] = rcond
         return SINGULAR_C2
@@ -344,7 +358,7 @@ def ranb_controller(
         kernel=ranb_kernel(n, q),
         monitor=ranb_monitor,
         initial_state=state0,
-        work_size=6 * n + 2 * n * n + q,
+        work_size=6 * n + 3 * n * n + q + 1,
         state_blocks=blocks,
         metadata={
             "K1": K1m.tolist(),
