@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 from ..linalg import dot_at, invert, invert_at, matvec_at, norm2_at
-from ..nn.rbf import RBFNetwork, rbf_features
+from ..nn.rbf import RBFNetwork, padded_nodes, rbf_features
 from ..specialize import specialize
 from .base import LOOP_GAIN, OK, SINGULAR_C2, Controller, StateBlock, gain_matrix
 
@@ -99,9 +99,9 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     w_f = 5 * n
     w_inv = 6 * n
     w_lu = 6 * n + nn
-    w_h = 6 * n + 2 * nn
-    w_key = 6 * n + 2 * nn + q
-    w_rc = 6 * n + 3 * nn + q
+    w_key = 6 * n + 2 * nn
+    w_rc = 6 * n + 3 * nn
+    w_h = 6 * n + 3 * nn + 1  # last: rbf_features uses padded_nodes(q) entries
 
     # (8), (13), (14): z1 = p - p_d, alpha = -K1 z1 + p_d', z2 = v - alpha.
     for i in range(n):
@@ -358,7 +358,7 @@ def ranb_controller(
         kernel=ranb_kernel(n, q),
         monitor=ranb_monitor,
         initial_state=state0,
-        work_size=6 * n + 3 * n * n + q + 1,
+        work_size=6 * n + 3 * n * n + 1 + padded_nodes(q),
         state_blocks=blocks,
         metadata={
             "K1": K1m.tolist(),

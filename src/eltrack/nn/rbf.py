@@ -20,7 +20,7 @@ from numba.extending import intrinsic
 
 from ..linalg import fma as _fma
 
-__all__ = ["RBFNetwork", "exp_nonpositive", "rbf_features"]
+__all__ = ["RBFNetwork", "exp_nonpositive", "padded_nodes", "rbf_features"]
 
 _LOG2E = 1.4426950408889634
 # ln 2 split so that k * _LN2_HI is exact for |k| < 2^21 (Cody and Waite, 1980).
@@ -102,12 +102,20 @@ def exp_nonpositive(x, ox, out, oo, m):
 
 
 @njit(cache=True, inline="always")
+def padded_nodes(q):
+    """Length of the feature buffer :func:`rbf_features` writes: q rounded up to a multiple
+    of 8."""
+    return (q + 7) // 8 * 8
+
+
+@njit(cache=True, inline="always")
 def rbf_features(a, na, b, nb, params, oc, ow, q, h, oh):
     """Eq. (10), ``h_l(Z) = exp(-|Z - d_l|^2 / g_l^2)``, for ``Z = [a[:na]; b[:nb]]``.
 
     The law passes ``a = p`` and ``b = v`` as they are. Centers transposed at
     ``params[oc:oc+(na+nb)*q]``, ``1/g_l^2`` at ``params[ow:ow+q]``; the features go to
-    ``h[oh:oh+q]``, which must be another array than ``a`` and ``b``: the compiler can then
+    ``h[oh:oh+q]`` (``h[oh+q:oh+padded_nodes(q)]`` is scratch), which must be another array
+    than ``a`` and ``b``: the compiler can then
     vectorize the loop over nodes (measured: with ``Z`` in the same buffer as ``h`` it ran
     scalar, and accumulating one input component at a time over all nodes was a quarter
     slower). Each node's sum runs over the components in order.
@@ -122,8 +130,12 @@ def rbf_features(a, na, b, nb, params, oc, ow, q, h, oh):
             d = b[k] - params[oc + (na + k) * q + node]
             s = _fma(d, d, s)
         h[oh + node] = -s * params[ow + node]
-    # The exponential in a loop of its own: fused into the distance loop it ran slower.
-    exp_nonpositive(h, oh, h, oh, q)
+    # The exponential in a loop of its own (fused into the distance loop it ran slower), over
+    # a whole number of 8-wide vectors: no scalar remainder. The padding entries hold 0.
+    qp = padded_nodes(q)
+    for node in range(q, qp):
+        h[oh + node] = 0.0
+    exp_nonpositive(h, oh, h, oh, qp)
 
 
 @njit(cache=True)
@@ -210,6 +222,6 @@ class RBFNetwork:
         if Z.shape != (self.input_size,):
             raise ValueError(f"RBF input must have {self.input_size} entries")
         q, m = self.nodes, self.input_size
-        h = np.empty(q)
+        h = np.empty(padded_nodes(q))
         _features(Z, m, self.packed(), q, h)
-        return h
+        return h[:q].copy()
