@@ -77,8 +77,9 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     oGC1 = oK2 + nn
     oGC2 = oGC1 + nn
     oGW = oGC2 + nn
+    qp = padded_nodes(q)  # row length of the packed network (nn/rbf.py)
     oCen = oGW + q
-    oW2 = oCen + q * 2 * n
+    oW2 = oCen + qp * 2 * n
     # Offsets into the controller state.
     oC1 = 0
     oC2 = nn
@@ -101,7 +102,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     w_lu = 6 * n + nn
     w_key = 6 * n + 2 * nn
     w_rc = 6 * n + 3 * nn
-    w_h = 6 * n + 3 * nn + 1  # last: rbf_features uses padded_nodes(q) entries
+    w_h = 6 * n + 3 * nn + 1  # last: rbf_features writes padded_nodes(q) entries
 
     # (8), (13), (14): z1 = p - p_d, alpha = -K1 z1 + p_d', z2 = v - alpha.
     for i in range(n):
@@ -147,7 +148,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
         work[w_b + i] *= scale
     c = lam_d
     if use_net:
-        rbf_features(p, n, v, n, params, oCen, oW2, q, work, w_h)
+        rbf_features(p, n, v, n, params, oCen, oW2, qp, work, w_h)
         c += dot_at(cs, oW, work, w_h, q)
     loop_gain = 0.0
     lam_used = lam_tau

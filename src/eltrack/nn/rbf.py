@@ -103,8 +103,8 @@ def exp_nonpositive(x, ox, out, oo, m):
 
 @njit(cache=True, inline="always")
 def padded_nodes(q):
-    """Length of the feature buffer :func:`rbf_features` writes: q rounded up to a multiple
-    of 8."""
+    """q nodes rounded up to a whole number of 8-wide vectors: the length of each row of
+    :meth:`RBFNetwork.packed`, so the network's loops have no scalar remainder."""
     return (q + 7) // 8 * 8
 
 
@@ -112,10 +112,11 @@ def padded_nodes(q):
 def rbf_features(a, na, b, nb, params, oc, ow, q, h, oh):
     """Eq. (10), ``h_l(Z) = exp(-|Z - d_l|^2 / g_l^2)``, for ``Z = [a[:na]; b[:nb]]``.
 
-    The law passes ``a = p`` and ``b = v`` as they are. Centers transposed at
-    ``params[oc:oc+(na+nb)*q]``, ``1/g_l^2`` at ``params[ow:ow+q]``; the features go to
-    ``h[oh:oh+q]`` (``h[oh+q:oh+padded_nodes(q)]`` is scratch), which must be another array
-    than ``a`` and ``b``: the compiler can then
+    The law passes ``a = p`` and ``b = v`` as they are. ``params[oc:]`` holds the layout of
+    :meth:`RBFNetwork.packed` with rows of length q (the padded node count): centers
+    transposed at ``params[oc:oc+(na+nb)*q]``, ``1/g_l^2`` at ``params[ow:ow+q]``. The
+    features go to ``h[oh:oh+q]`` (a padding node has weight 0 and feature 1), which must be
+    another array than ``a`` and ``b``: the compiler can then
     vectorize the loop over nodes (measured: with ``Z`` in the same buffer as ``h`` it ran
     scalar, and accumulating one input component at a time over all nodes was a quarter
     slower). Each node's sum runs over the components in order.
@@ -130,12 +131,8 @@ def rbf_features(a, na, b, nb, params, oc, ow, q, h, oh):
             d = b[k] - params[oc + (na + k) * q + node]
             s = _fma(d, d, s)
         h[oh + node] = -s * params[ow + node]
-    # The exponential in a loop of its own (fused into the distance loop it ran slower), over
-    # a whole number of 8-wide vectors: no scalar remainder. The padding entries hold 0.
-    qp = padded_nodes(q)
-    for node in range(q, qp):
-        h[oh + node] = 0.0
-    exp_nonpositive(h, oh, h, oh, qp)
+    # The exponential in a loop of its own: fused into the distance loop it ran slower.
+    exp_nonpositive(h, oh, h, oh, q)
 
 
 @njit(cache=True)
@@ -213,8 +210,14 @@ class RBFNetwork:
         return int(self.centers.shape[1])
 
     def packed(self) -> np.ndarray:
-        """``[centers transposed (m*q), 1/g^2 (q)]``, the layout :func:`rbf_features` reads."""
-        return np.concatenate([self.centers.T.ravel(), 1.0 / self.widths**2])
+        """``[centers transposed (m rows), 1/g^2 (1 row)]``, the layout :func:`rbf_features`
+        reads, each row padded with zeros to ``padded_nodes(q)`` entries."""
+        q, m = self.nodes, self.input_size
+        qp = padded_nodes(q)
+        rows = np.zeros((m + 1, qp))
+        rows[:m, :q] = self.centers.T
+        rows[m, :q] = 1.0 / self.widths**2
+        return rows.ravel()
 
     def features(self, Z: np.ndarray) -> np.ndarray:
         """Evaluate ``h(Z)`` (eq. 10) for one input vector."""
@@ -222,6 +225,7 @@ class RBFNetwork:
         if Z.shape != (self.input_size,):
             raise ValueError(f"RBF input must have {self.input_size} entries")
         q, m = self.nodes, self.input_size
-        h = np.empty(padded_nodes(q))
-        _features(Z, m, self.packed(), q, h)
+        qp = padded_nodes(q)
+        h = np.empty(qp)
+        _features(Z, m, self.packed(), qp, h)
         return h[:q].copy()
