@@ -185,8 +185,8 @@ def _coriolis_damping(nu, params, out, wc, wd):
 def _disturbance(t, params):
     """Body-frame disturbance ``d_i(t) = o_i + a_i sin(w_i t) + b_i cos(w_i t)``.
 
-    Components that share a frequency (all three in the paper) share one sine and cosine:
-    the trigonometric calls were a fifth of the closed loop's time.
+    Components that share a frequency (all three in the paper) share one sine and cosine
+    (the C library's sincos had 15-20 % of the closed loop's profile samples).
     """
     o = params[_DIST : _DIST + 12]
     s0 = np.sin(o[9] * t)
