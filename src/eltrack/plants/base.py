@@ -14,6 +14,10 @@ Kernels (all write into their last argument):
 - optionally the EL view in generalized coordinates, ``inertia(p, params, D)`` (flat n*n),
   ``coriolis(p, v, params, V)`` (flat n*n, damping included) and ``gravity(p, params, G)``,
   used by model-based baselines and by the property tests.
+
+A kernel declared with numba's ``inline="always"`` is inlined into the compiled closed loop
+(the built-in ship and arm do this); a kernel that contains a ``numba.objmode`` block cannot
+be, and stays a call (user plants through numpy or Pinocchio).
 """
 
 from __future__ import annotations
