@@ -235,6 +235,9 @@ def save_figure(
         with atomic_path(path) as tmp:
             fig.savefig(tmp, format=fmt, dpi=130)
         paths.append(path)
+        # The layout found for the first format holds for the others: solving it again took
+        # a third of the figures' time.
+        fig.set_layout_engine("none")
     return paths
 
 
