@@ -104,7 +104,7 @@ class ControllerStepper:
         self._fn = _compiled_step(
             reference.kernel,
             controller.kernel,
-            controller.monitor_kernel,
+            controller.monitor,
             n,
             controller.state_size,
         )

@@ -104,9 +104,9 @@ class Controller:
         Initial controller state (may be empty).
     work_size : int
         Length of the scratch array the kernel needs.
-    monitor : numba dispatcher, optional
+    monitor : numba dispatcher
         ``monitor(state, params, out)``: the monitors that depend on the state alone (see the
-        module docstring); None when the kernel writes every monitor.
+        module docstring); :func:`no_monitor` when the kernel writes every monitor.
     state_blocks : tuple of StateBlock
         Layout of the state, in order.
     metadata : dict
@@ -121,12 +121,7 @@ class Controller:
     work_size: int
     state_blocks: tuple[StateBlock, ...] = ()
     metadata: dict = field(default_factory=dict)
-    monitor: Any = None
-
-    @property
-    def monitor_kernel(self) -> Any:
-        """The ``monitor`` kernel, or the no-op one."""
-        return no_monitor if self.monitor is None else self.monitor
+    monitor: Any = no_monitor
 
     @property
     def state_size(self) -> int:
@@ -174,7 +169,7 @@ class Controller:
             sdot,
             out,
         )
-        self.monitor_kernel(np.ascontiguousarray(state, float), self.params, out)
+        self.monitor(np.ascontiguousarray(state, float), self.params, out)
         return int(status), tau, sdot, out
 
 

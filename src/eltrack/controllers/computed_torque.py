@@ -98,7 +98,7 @@ def computed_torque_kernel(inertia: Any, coriolis: Any, gravity: Any) -> Any:
     compiled = all(hasattr(k, "py_func") for k in views)
     space = {"model_inertia": inertia, "model_coriolis": coriolis, "model_gravity": gravity}
     kernel = specialize(_computed_torque_template, space)
-    return njit(cache=cacheable(views))(kernel) if compiled else kernel
+    return njit(cache=cacheable(views), inline="always")(kernel) if compiled else kernel
 
 
 def computed_torque_controller(

@@ -27,7 +27,7 @@ _HEADER = 2
 _DEFAULTS = matched_pid_gains(6.0, 27.0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def pid_kernel(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     """One evaluation of the PID law; see :mod:`eltrack.controllers.base` for the protocol."""
     n = int(params[_N])

@@ -224,9 +224,10 @@ def ranb_monitor(cs, params, out):
 
 @cache
 def ranb_kernel(n: int, q: int) -> Any:
-    """The compiled law for n coordinates and q nodes (cached on disk per (n, q))."""
+    """The compiled law for n coordinates and q nodes (cached on disk per (n, q)); inlined
+    into the closed loop that calls it."""
     template = specialize(_ranb_template, {"N": int(n), "Q": int(q)})
-    return njit(cache=True)(template)
+    return njit(cache=True, inline="always")(template)
 
 
 def ranb_controller(

@@ -49,7 +49,7 @@ _DEFAULTS = matched_sliding_gains(6.0, 27.0)
 _N_MON = len(MONITORS)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sliding_mode_kernel(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     """One evaluation of the sliding-mode law; see :mod:`eltrack.controllers.base`."""
     n = int(params[_N])

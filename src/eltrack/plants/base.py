@@ -16,8 +16,8 @@ Kernels (all write into their last argument):
   used by model-based baselines and by the property tests.
 
 A kernel declared with numba's ``inline="always"`` is inlined into the compiled closed loop
-(the built-in ship and arm do this); a kernel that contains a ``numba.objmode`` block cannot
-be, and stays a call (user plants through numpy or Pinocchio).
+(the built-in ship, arm, references and controllers do this); a kernel that contains a
+``numba.objmode`` block cannot be, and stays a call (user plants through numpy or Pinocchio).
 """
 
 from __future__ import annotations

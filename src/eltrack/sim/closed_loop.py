@@ -252,7 +252,7 @@ def build_closed_loop(
         plant.actuator,
         reference.kernel,
         controller.kernel,
-        controller.monitor_kernel,
+        controller.monitor,
     )
     if compiled is None:
         compiled = all(_is_compiled(k) for k in kernels)
@@ -436,12 +436,11 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled):
     )
     if compiled:
         cache = cacheable(kernels)
-        # The law is inlined into the right-hand side at numba's IR level: its array
-        # arguments then need no reference counting at the call. No fast-math flag anywhere
-        # (the network's multiply-adds are fused explicitly): with FMA contraction left to
-        # the compiler, a batch that inlines this code could round differently from a
-        # single run.
-        space["controller_kernel"] = njit(inline="always")(_python_version(kernels[4]))
+        # Components declared inline="always" (the built-in ones) are inlined into the
+        # right-hand side at numba's IR level: their array arguments then need no reference
+        # counting at the call. No fast-math flag anywhere (the network's multiply-adds are
+        # fused explicitly): with FMA contraction left to the compiler, a batch that inlines
+        # this code could round differently from a single run.
         rhs_fn = njit(cache=cache)(specialize(_rhs_template, space))
         space["rhs"] = rhs_fn
         space["sample"] = njit(inline="always")(specialize(_sample_template, space))
