@@ -118,7 +118,7 @@ def rbf_features(a, na, b, nb, params, oc, ow, q, h, oh):
     features go to ``h[oh:oh+q]`` (a padding node has weight 0 and feature 1), which must be
     another array than ``a`` and ``b``: the compiler can then
     vectorize the loop over nodes (measured: with ``Z`` in the same buffer as ``h`` it ran
-    scalar, and accumulating one input component at a time over all nodes was a quarter
+    scalar, and accumulating one input component at a time over all nodes was a tenth
     slower). Each node's sum runs over the components in order.
     """
     _prefer_wide_vectors()
@@ -133,11 +133,6 @@ def rbf_features(a, na, b, nb, params, oc, ow, q, h, oh):
         h[oh + node] = -s * params[ow + node]
     # The exponential in a loop of its own: fused into the distance loop it ran slower.
     exp_nonpositive(h, oh, h, oh, q)
-
-
-@njit(cache=True)
-def _features(Z, m, packed, q, h):
-    rbf_features(Z, m, Z, 0, packed, 0, m * q, q, h, 0)
 
 
 @dataclass(frozen=True)
@@ -227,5 +222,5 @@ class RBFNetwork:
         q, m = self.nodes, self.input_size
         qp = padded_nodes(q)
         h = np.empty(qp)
-        _features(Z, m, self.packed(), qp, h)
+        rbf_features(Z, m, Z, 0, self.packed(), 0, m * qp, qp, h, 0)
         return h[:q].copy()
