@@ -21,7 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from reference_model import Law, Ship, closed_loop_rhs  # noqa: E402
+from reference_model import Ship, closed_loop_rhs, paper_law  # noqa: E402
 
 from eltrack import load_scenario  # noqa: E402
 from eltrack.sim.closed_loop import build_closed_loop  # noqa: E402
@@ -29,19 +29,7 @@ from eltrack.sim.simulate import run_loop  # noqa: E402
 
 
 def numpy_baseline(network, controller, steps: int, dt: float = 1e-3) -> float:
-    law = Law(
-        K1=6.0 * np.eye(3),
-        K2=27.0 * np.eye(3),
-        sigma=0.35,
-        centers=network.centers,
-        width=3.0,
-        Gamma_W=7.0,
-        Gamma_C1=1e-4,
-        Gamma_C2=1e-4,
-        gamma_tau=1e-3,
-        gamma_d=1e-3,
-        loop="quadratic",
-    )
+    law = paper_law(network.centers, loop="quadratic")
     f = closed_loop_rhs(Ship(), law, network.nodes)
     y = np.concatenate([[5.0, 0.0, np.pi / 2, 0.0, 0.0, 0.0], controller.initial_state])
     start = time.perf_counter()

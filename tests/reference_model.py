@@ -136,6 +136,23 @@ class Law:
         return tau, rates, z1, z2, Psi, Omega, h
 
 
+def paper_law(centers: np.ndarray, sigma: float = 0.35, loop: str = "brentq") -> Law:
+    """The law with the gains of Section 4 and notes §5 (width 3 for every node)."""
+    return Law(
+        K1=6.0 * np.eye(3),
+        K2=27.0 * np.eye(3),
+        sigma=sigma,
+        centers=centers,
+        width=3.0,
+        Gamma_W=7.0,
+        Gamma_C1=1e-4,
+        Gamma_C2=1e-4,
+        gamma_tau=1e-3,
+        gamma_d=1e-3,
+        loop=loop,
+    )
+
+
 def closed_loop_rhs(ship: Ship, law: Law, q: int):
     """Right-hand side of plant + law in the state layout of the compiled kernel."""
 

@@ -4,28 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from reference_model import Law
+from reference_model import paper_law
 
 from eltrack.controllers.base import LOOP_GAIN, MONITORS, OK, SINGULAR_C2
 from eltrack.controllers.ranb import loop_root, ranb_controller
 
 N = 3
 Q = 50
-
-
-def _law(network, sigma=0.35) -> Law:
-    return Law(
-        K1=6.0 * np.eye(3),
-        K2=27.0 * np.eye(3),
-        sigma=sigma,
-        centers=network.centers,
-        width=3.0,
-        Gamma_W=7.0,
-        Gamma_C1=1e-4,
-        Gamma_C2=1e-4,
-        gamma_tau=1e-3,
-        gamma_d=1e-3,
-    )
 
 
 def _random_state(rng, plant):
@@ -44,7 +29,7 @@ def _evaluate(controller, t, p, v, ref, C1, C2, W, lam_tau, lam_d):
 
 @pytest.mark.parametrize("scale", [0.05, 1.0])
 def test_law_and_rates_match_equations(controller, plant, network, reference, rng, scale):
-    law = _law(network)
+    law = paper_law(network.centers)
     for _ in range(25):
         t = rng.uniform(0, 100)
         ref = reference(t)
@@ -137,7 +122,7 @@ def test_singular_estimate_is_an_error(controller, reference):
 
 def test_without_psi_the_law_is_the_certainty_equivalent_part(plant, network, reference, rng):
     ctrl = ranb_controller(3, network, C2_hat_init=plant.nominal_inverse_inertia, use_psi=False)
-    law = _law(network)
+    law = paper_law(network.centers)
     ref = reference(1.0)
     p = ref[0] + rng.normal(size=3)
     v = ref[1] + rng.normal(size=3)
