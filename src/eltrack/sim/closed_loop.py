@@ -28,6 +28,7 @@ from ..references import Reference
 from ..specialize import cacheable, specialize
 from .borrow import borrow
 from .rk4 import make_rk4_step, rk4_step_template
+from .stack import stack_array
 
 __all__ = ["AuxLayout", "ClosedLoop", "build_closed_loop", "accumulate", "new_accumulators"]
 
@@ -228,6 +229,13 @@ def _is_compiled(fn: Any) -> bool:
     return hasattr(fn, "py_func")
 
 
+def _inlined_builtin(fn: Any) -> bool:
+    """A kernel of eltrack's own that is inlined at numba's IR level."""
+    options = getattr(fn, "targetoptions", {})
+    module = getattr(getattr(fn, "py_func", None), "__module__", "") or ""
+    return options.get("inline") == "always" and module.startswith("eltrack.")
+
+
 def build_closed_loop(
     plant: Plant, reference: Reference, controller: Controller, compiled: bool | None = None
 ) -> ClosedLoop:
@@ -272,13 +280,31 @@ def build_closed_loop(
 N = NU = NX = NY = O_REF = O_OUT = OUT_SIZE = O_P = O_U = O_Z1 = O_MON = FAULT = 0
 plant_rhs = plant_output = plant_actuator = reference_kernel = controller_kernel = None
 controller_monitor = None
-rhs = sample = step = keep_last = borrow_fn = accumulate_fn = None
+rhs = sample = step = keep_last = borrow_fn = accumulate_fn = plant_state = stack_x = None
+
+
+def _plant_state_copy_template(y):
+    """The plant state as a copy on the stack.
+
+    The compiler then knows that no store into the other arrays changes it, so what two
+    kernels compute from the same state is computed once (the ship's sine and cosine of the
+    heading, in its output and in its dynamics).
+    """
+    x = stack_x()
+    for i in range(NX):
+        x[i] = y[i]
+    return x
+
+
+def _plant_state_view_template(y):
+    """The plant state as a view (a call into a user's plant must not see stack memory)."""
+    return y[0:NX]
 
 
 def _rhs_template(t, y, ydot, args):
     """Closed-loop right-hand side ``y' = f(t, y)`` with ``args = (P, R, C, scratch, aux)``."""
     P, R, C, scratch, aux = args
-    x = y[0:NX]
+    x = plant_state(y)
     cs = y[NX:NY]
     p = aux[O_P : O_P + N]
     v = aux[O_P + N : O_P + 2 * N]
@@ -410,6 +436,9 @@ _KERNEL_NAMES = (
     "controller_monitor",
 )
 
+# The kernels the right-hand side calls (the actuator and the monitor run at samples only).
+_RHS_KERNELS = ("plant_rhs", "plant_output", "reference_kernel", "controller_kernel")
+
 
 @lru_cache(maxsize=64)
 def _build(kernels, n, nu, nx, nc, work_size, compiled):
@@ -436,12 +465,21 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled):
     )
     if compiled:
         cache = cacheable(kernels)
+        # All components eltrack's own and inlined: the right-hand side is then one function
+        # that allocates nothing and calls nothing but the C library's maths, so it is built
+        # without numba's runtime (no reference-count calls on its arrays at all) and reads the
+        # plant state from a stack copy. A user's kernel keeps both: it may allocate, and an
+        # objmode call must not be handed stack memory.
+        own = all(_inlined_builtin(space[name]) for name in _RHS_KERNELS)
+        space["stack_x"] = stack_array(nx)
+        state_template = _plant_state_copy_template if own else _plant_state_view_template
+        space["plant_state"] = njit(inline="always")(specialize(state_template, space))
         # Components declared inline="always" (the built-in ones) are inlined into the
         # right-hand side at numba's IR level: their array arguments then need no reference
         # counting at the call. No fast-math flag anywhere (the network's multiply-adds are
         # fused explicitly): with FMA contraction left to the compiler, a batch that inlines
         # this code could round differently from a single run.
-        rhs_fn = njit(cache=cache)(specialize(_rhs_template, space))
+        rhs_fn = njit(cache=cache, _nrt=not own)(specialize(_rhs_template, space))
         space["rhs"] = rhs_fn
         space["sample"] = njit(inline="always")(specialize(_sample_template, space))
         # The step and the re-recording are inlined into the driver at the numba IR level, so
@@ -451,6 +489,7 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled):
         advance_fn = njit(cache=cache)(specialize(_advance_template, space))
         step_fn = make_rk4_step(rhs_fn)
     else:
+        space["plant_state"] = specialize(_plant_state_view_template, space)
         rhs_fn = specialize(_rhs_template, space)
         space["rhs"] = rhs_fn
         space["sample"] = specialize(_sample_template, space)
