@@ -31,6 +31,7 @@ from eltrack.cli import app
 from eltrack.controllers.base import OK
 from eltrack.experiment import run_scenario
 from eltrack.metrics import METRIC_NAMES, compute_metrics
+from eltrack.plots import PAPER_FIGURES
 
 distributed = pytest.importorskip("distributed")
 
@@ -238,6 +239,10 @@ def test_results_do_not_depend_on_workers_or_chunks(tmp_path, client):
     replay = json.loads((out / "worst_run" / "metrics.json").read_text())
     assert replay["rms_z1"] == two["rms_z1"].values[worst]
     assert "| rms_z1 | 10 |" in (out / "summary.md").read_text()
+    # Two workers shared the replay's writing: every figure and the data file are there.
+    written = {p.name for p in (out / "worst_run").iterdir()}
+    expected = {f"{name}.{fmt}" for name in PAPER_FIGURES for fmt in ("png", "svg")}
+    assert expected | {"results.nc", "metrics.json"} <= written
 
 
 def test_a_diverging_run_is_a_row_and_the_campaign_goes_on(tmp_path, client):

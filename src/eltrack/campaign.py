@@ -676,13 +676,22 @@ def replay_run(scenario: dict[str, Any]) -> xr.Dataset:
     return run_scenario(Scenario.model_validate(scenario))
 
 
-def replay_and_write(scenario: dict[str, Any], folder: str, run: int) -> dict[str, Any]:
-    """Replay one run and write it with :func:`eltrack.report.write_run`; returns its metrics."""
+def replay_and_write(
+    scenario: dict[str, Any], folder: str, run: int, part: int = 0, parts: int = 1
+) -> dict[str, Any]:
+    """Replay one run and write it with :func:`eltrack.report.write_run`; returns its metrics.
+
+    With ``parts > 1``, ``parts`` tasks share the writing: each replays the run (a fraction
+    of a second, less than sending its full series between processes would take) and draws
+    every ``parts``-th figure from its ``part``; the last part also writes the data files.
+    """
+    from .plots import PAPER_FIGURES
     from .report import write_run
 
     ds = replay_run(scenario)
     ds.attrs["campaign_run"] = run
-    return write_run(ds, folder)
+    names = list(PAPER_FIGURES)[part::parts]
+    return write_run(ds, folder, figures=names, data=part == parts - 1)
 
 
 # --- the client side ------------------------------------------------------------------------
@@ -935,6 +944,19 @@ class CampaignRun:
     chunk_size: int
 
 
+# Settings of the embedded cluster. A chunk is seconds of one compiled call, so distributed's
+# defaults for many short Python tasks only cost here: its statistical profiler samples each
+# worker's thread 100 times a second, work stealing rebalances every 100 ms, the event loops
+# check their own latency every 20 ms. Idle, a two-worker cluster took 11 % of a core with
+# the defaults and 4 % with these (benchmarks/bench_campaign.py, docs/performance.md).
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.scheduler.work-stealing": False,
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.tick.interval": "1s",
+}
+
+
 def _sees_folder(client: Any, cluster: Any) -> bool:
     """Whether the workers share this machine's files (the local cluster, or loopback ones)."""
     if cluster is not None:
@@ -992,6 +1014,7 @@ def run_campaign(
     CampaignRun
         The results as a Dataset with a ``run`` dimension, and what the session did.
     """
+    import dask
     from distributed import Client, LocalCluster, as_completed
 
     folder = Path(out) if out is not None else None
@@ -1016,13 +1039,14 @@ def run_campaign(
                 client = Client(scheduler, timeout="30s")
             else:
                 n_workers = workers or cores
-                cluster = LocalCluster(
-                    n_workers=n_workers,
-                    threads_per_worker=1,
-                    processes=True,
-                    dashboard_address=":0",
-                    silence_logs=40,
-                )
+                with dask.config.set(LOCAL_CLUSTER_CONFIG):
+                    cluster = LocalCluster(
+                        n_workers=n_workers,
+                        threads_per_worker=1,
+                        processes=True,
+                        dashboard_address=":0",
+                        silence_logs=40,
+                    )
                 client = Client(cluster)
                 if threads is None:
                     threads = max(1, cores // n_workers)

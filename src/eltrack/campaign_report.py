@@ -291,10 +291,10 @@ def write_report(
     """Write runs.csv, the summaries, the figures, and the worst run replayed in full.
 
     The replay goes to ``folder/worst_run/`` through :func:`eltrack.report.write_run`. With a
-    ``client`` it runs on a Dask worker, while this process draws the campaign's figures; a
-    worker that sees ``folder`` (``shared_folder``: the local cluster) also writes the replay's
-    files itself, else it sends the run back. Without a client it runs here. Returns the
-    replayed run's metrics (empty without one).
+    ``client`` it runs on Dask workers, while this process draws the campaign's figures;
+    workers that see ``folder`` (``shared_folder``: the local cluster) also write the replay's
+    files themselves, up to two of them sharing its figures, else one sends the run back.
+    Without a client it runs here. Returns the replayed run's metrics (empty without one).
     """
     from .campaign import replay_and_write, replay_run
     from .report import write_run
@@ -305,9 +305,22 @@ def write_report(
     if worst is not None and client is not None:
         scenario = campaign.scenario_for(worst).model_dump(mode="python")
         if shared_folder:
-            future = client.submit(
-                replay_and_write, scenario, str(folder / "worst_run"), worst, pure=False
-            )
+            # The figures are most of the replay's time; two workers halve it (more would
+            # each replay the run for little).
+            parts = max(1, min(2, len(client.nthreads())))
+            futures = [
+                client.submit(
+                    replay_and_write,
+                    scenario,
+                    str(folder / "worst_run"),
+                    worst,
+                    part,
+                    parts,
+                    pure=False,
+                )
+                for part in range(parts)
+            ]
+            future = futures[-1]
         else:
             future = client.submit(replay_run, scenario, pure=False)
     write_runs_csv(ds, folder / "runs.csv")
@@ -320,6 +333,8 @@ def write_report(
     if worst is None:
         return {}
     if future is not None and shared_folder:
+        for fut in futures[:-1]:
+            fut.result()
         return future.result()
     if future is not None:
         replay = future.result()

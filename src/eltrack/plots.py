@@ -6,7 +6,7 @@ adjust; :func:`save_figure` writes a figure in both formats, whole or not at all
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -255,14 +255,19 @@ def thin(ds: xr.Dataset, max_points: int = 10_001) -> xr.Dataset:
     return ds.isel(time=index)
 
 
-def save_paper_figures(ds: xr.Dataset, folder: str | Path) -> list[Path]:
+def save_paper_figures(
+    ds: xr.Dataset, folder: str | Path, names: Sequence[str] | None = None
+) -> list[Path]:
     """All figures whose variables the result has (a baseline has no Ĉ, Ŵ, λ̂).
 
-    Drawn from :func:`thin` of the result: at most 10 001 samples per curve.
+    Drawn from :func:`thin` of the result: at most 10 001 samples per curve. ``names``
+    restricts them to those of :data:`PAPER_FIGURES` named.
     """
     ds = thin(ds)
     written = []
     for name, (fn, needs) in PAPER_FIGURES.items():
+        if names is not None and name not in names:
+            continue
         if all(v in ds for v in needs) and ds.sizes.get("time", 0) > 0:
             fig, _ = fn(ds)
             written += save_figure(fig, folder, name)

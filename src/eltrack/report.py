@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -15,19 +16,29 @@ from .result import save_dataset
 __all__ = ["write_run", "metrics_table"]
 
 
-def write_run(ds: xr.Dataset, out_dir: str | Path, figures: bool = True) -> dict[str, Any]:
+def write_run(
+    ds: xr.Dataset,
+    out_dir: str | Path,
+    figures: bool | Sequence[str] = True,
+    data: bool = True,
+) -> dict[str, Any]:
     """Write ``results.nc``, ``metrics.json`` and the figures of one run into ``out_dir``.
 
     Everything computed is written even when the run stopped early; the metrics say so in
-    ``status``. Returns the metrics.
+    ``status``. ``figures`` is all of them, none, or the names of some
+    (:data:`eltrack.plots.PAPER_FIGURES`); ``data=False`` leaves out the two files, for a
+    process that draws a share of the figures while another writes them. Returns the metrics.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     metrics = compute_metrics(ds)
-    save_dataset(ds, out / "results.nc")
-    write_json(metrics, out / "metrics.json")
-    if figures:
+    if data:
+        save_dataset(ds, out / "results.nc")
+        write_json(metrics, out / "metrics.json")
+    if figures is True:
         save_paper_figures(ds, out)
+    elif figures:
+        save_paper_figures(ds, out, figures)
     return metrics
 
 
