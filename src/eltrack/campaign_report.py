@@ -16,13 +16,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import xarray as xr
-from matplotlib.figure import Figure
 
 from .atomic import atomic_path
 from .controllers.base import OK
 from .plots import save_figure, subplots
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from .campaign import Campaign, CampaignRun
 
 __all__ = [

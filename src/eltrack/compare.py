@@ -27,11 +27,10 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import xarray as xr
-from matplotlib.figure import Figure
 from rich.table import Table
 
 from .controllers.gain_rules import (
@@ -48,6 +47,9 @@ from .plots import save_figure, subplots
 from .references import Reference
 from .scenario import BaselinesConfig, RanbControllerConfig, Scenario, ScenarioError
 from .tables import format_value, rich_table, to_csv, to_markdown, write_text
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "CONTROLLERS",

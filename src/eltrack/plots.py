@@ -8,13 +8,15 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import xarray as xr
-from matplotlib.figure import Figure
 
 from .atomic import atomic_path
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "PAPER_FIGURES",
@@ -45,6 +47,10 @@ def subplots(
     eltrack never touches pyplot's global state or the user's backend: its figures are plain
     ``Figure`` objects that save themselves (PNG through Agg, SVG through the SVG backend).
     """
+    # Imported here, not with the module: a process that only simulates (a campaign worker,
+    # the batch API) then never loads matplotlib (0.4 s).
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=figsize, layout="constrained" if constrained_layout else None)
     return fig, fig.subplots(nrows, ncols, **kwargs)
 

@@ -18,11 +18,10 @@ import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import xarray as xr
-from matplotlib.figure import Figure
 from rich.table import Table
 
 from .experiment import run_scenario
@@ -30,6 +29,9 @@ from .metrics import METRIC_NAMES, compute_metrics, write_json
 from .plots import save_figure, subplots
 from .scenario import RanbControllerConfig, Scenario, ScenarioError
 from .tables import format_value, rich_table, to_csv, to_markdown, write_text
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 if sys.version_info >= (3, 11):
     import tomllib
