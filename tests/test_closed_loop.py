@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from numba import njit
@@ -10,6 +12,7 @@ from scipy.linalg import expm
 
 from eltrack import ranb_controller, simulate
 from eltrack.controllers.base import LOOP_GAIN, MONITORS, NONFINITE_STATE, OK
+from eltrack.plants.usv import usv_rhs
 from eltrack.sim.closed_loop import build_closed_loop
 from eltrack.sim.rk4 import make_rk4_step
 
@@ -147,6 +150,27 @@ def test_interpreted_execution_gives_the_compiled_result(plant, reference, contr
     )
     np.testing.assert_allclose(b.eta.values, a.eta.values, rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(b.tau.values, a.tau.values, rtol=1e-11, atol=1e-11)
+
+
+@njit
+def _allocating_ship_rhs(t, x, tau, params, xdot):
+    # A user's kernel may allocate: the closed loop must keep numba's runtime for it.
+    force = np.empty(3)
+    for i in range(3):
+        force[i] = tau[i]
+    usv_rhs(t, x, force, params, xdot)
+
+
+def test_a_user_kernel_that_allocates_runs_and_agrees_with_the_built_in(
+    plant, reference, controller
+):
+    # The built-in ship is compiled without the runtime and from a stack copy of its state; a
+    # user's kernel with a view and the runtime. Same arithmetic: the same numbers, bit for bit.
+    user = dataclasses.replace(plant, rhs=_allocating_ship_rhs)
+    a = simulate(plant, reference, controller, dt=1e-3, horizon=0.2, record_every=1)
+    b = simulate(user, reference, controller, dt=1e-3, horizon=0.2, record_every=1)
+    np.testing.assert_array_equal(b.eta.values, a.eta.values)
+    np.testing.assert_array_equal(b.tau.values, a.tau.values)
 
 
 @pytest.mark.parametrize("record_every", [1, 7])
