@@ -10,8 +10,10 @@ from numba import njit
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from eltrack import ranb_controller, simulate
+from eltrack import load_scenario, ranb_controller, simulate
 from eltrack.controllers.base import LOOP_GAIN, MONITORS, NONFINITE_STATE, OK
+from eltrack.controllers.computed_torque import computed_torque_controller
+from eltrack.plants.el import el_plant
 from eltrack.plants.usv import usv_rhs
 from eltrack.sim.closed_loop import build_closed_loop
 from eltrack.sim.rk4 import make_rk4_step
@@ -171,6 +173,37 @@ def test_a_user_kernel_that_allocates_runs_and_agrees_with_the_built_in(
     b = simulate(user, reference, controller, dt=1e-3, horizon=0.2, record_every=1)
     np.testing.assert_array_equal(b.eta.values, a.eta.values)
     np.testing.assert_array_equal(b.tau.values, a.tau.values)
+
+
+def test_a_built_in_controller_over_a_users_model_keeps_the_runtime():
+    # Computed torque is eltrack's own inlined kernel, but it calls its model's views: over a
+    # user's interpreted model those are objmode calls, which need numba's runtime.
+    arm = load_scenario("arm2")
+    plant, reference, _ = arm.build()
+    nominal = plant.nominal
+
+    def inertia(p):
+        out = np.empty(4)
+        nominal.inertia(np.asarray(p, float), nominal.params, out)
+        return out.reshape(2, 2)
+
+    def coriolis(p, v):
+        out = np.empty(4)
+        nominal.coriolis(np.asarray(p, float), np.asarray(v, float), nominal.params, out)
+        return out.reshape(2, 2)
+
+    def gravity(p):
+        out = np.empty(2)
+        nominal.gravity(np.asarray(p, float), nominal.params, out)
+        return out
+
+    model = el_plant(inertia, coriolis, gravity, [0.0, 0.0], compiled=False)
+    users = computed_torque_controller(plant, model=model)
+    built_in = computed_torque_controller(plant)
+    a = simulate(plant, reference, built_in, dt=1e-3, horizon=0.05, record_every=1)
+    b = simulate(plant, reference, users, dt=1e-3, horizon=0.05, record_every=1)
+    assert b.attrs["status"] == "ok"
+    np.testing.assert_allclose(b.tau.values, a.tau.values, rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("record_every", [1, 7])

@@ -229,11 +229,32 @@ def _is_compiled(fn: Any) -> bool:
     return hasattr(fn, "py_func")
 
 
+def _eltrack_all_the_way(fn: Any, seen: set[int]) -> bool:
+    """Whether ``fn`` and every compiled function its code names are eltrack's own.
+
+    A function made at run time (``<locals>`` in its name, such as the objmode wrappers of a
+    user's plant, or a computed-torque model's view kernels bound into a built-in template)
+    may call a user's code, so it does not count.
+    """
+    py = getattr(fn, "py_func", None)
+    if py is None:
+        return False
+    module = getattr(py, "__module__", "") or ""
+    if not module.startswith("eltrack.") or "<locals>" in py.__qualname__:
+        return False
+    for name in py.__code__.co_names:
+        value = py.__globals__.get(name)
+        if hasattr(value, "py_func") and id(value) not in seen:
+            seen.add(id(value))
+            if not _eltrack_all_the_way(value, seen):
+                return False
+    return True
+
+
 def _inlined_builtin(fn: Any) -> bool:
-    """A kernel of eltrack's own that is inlined at numba's IR level."""
+    """A kernel of eltrack's own, inlined at numba's IR level, that calls only eltrack's code."""
     options = getattr(fn, "targetoptions", {})
-    module = getattr(getattr(fn, "py_func", None), "__module__", "") or ""
-    return options.get("inline") == "always" and module.startswith("eltrack.")
+    return options.get("inline") == "always" and _eltrack_all_the_way(fn, set())
 
 
 def build_closed_loop(
@@ -465,11 +486,12 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled):
     )
     if compiled:
         cache = cacheable(kernels)
-        # All components eltrack's own and inlined: the right-hand side is then one function
-        # that allocates nothing and calls nothing but the C library's maths, so it is built
-        # without numba's runtime (no reference-count calls on its arrays at all) and reads the
-        # plant state from a stack copy. A user's kernel keeps both: it may allocate, and an
-        # objmode call must not be handed stack memory.
+        # All components eltrack's own, inlined, and calling only eltrack's compiled code (none
+        # of which allocates): the right-hand side is built without numba's runtime (no
+        # reference-count calls on its arrays at all) and reads the plant state from a stack
+        # copy. Wherever a user's code can be reached (a plant, or a model inside a built-in
+        # controller), both stay: it may allocate, and an objmode call needs the runtime and
+        # must not be handed stack memory.
         own = all(_inlined_builtin(space[name]) for name in _RHS_KERNELS)
         space["stack_x"] = stack_array(nx)
         state_template = _plant_state_copy_template if own else _plant_state_view_template
