@@ -51,6 +51,7 @@ __all__ = [
     "CampaignRun",
     "CampaignSpec",
     "INVALID",
+    "LOCAL_CLUSTER_CONFIG",
     "check_folder",
     "load_campaign",
     "open_campaign",
@@ -946,9 +947,10 @@ class CampaignRun:
 
 # Settings of the embedded cluster. A chunk is seconds of one compiled call, so distributed's
 # defaults for many short Python tasks only cost here: its statistical profiler samples each
-# worker's thread 100 times a second, work stealing rebalances every 100 ms, the event loops
-# check their own latency every 20 ms. Idle, a two-worker cluster took 11 % of a core with
-# the defaults and 4 % with these (benchmarks/bench_campaign.py, docs/performance.md).
+# worker's thread 100 times a second, work stealing rebalances every second, the event loops
+# check their own latency every 20 ms and the system monitor runs every 500 ms. Idle, a
+# two-worker cluster took 11 % of a core with the defaults and 4 % with these
+# (docs/performance.md).
 LOCAL_CLUSTER_CONFIG = {
     "distributed.worker.profile.enabled": False,
     "distributed.scheduler.work-stealing": False,

@@ -242,7 +242,8 @@ def plot_metric_distributions(
     fig, axes = subplots(
         rows, cols, figsize=(3.2 * cols, height), constrained_layout=False, squeeze=False
     )
-    # Margins in inches: the tick labels below, the suptitle and the first row's titles above.
+    # Bottom and top margins from inches (the tick labels below; the suptitle and the first
+    # row's titles above), so they hold for any number of rows.
     fig.subplots_adjust(
         left=0.04,
         right=0.99,
@@ -306,8 +307,10 @@ def write_report(
     The replay goes to ``folder/worst_run/`` through :func:`eltrack.report.write_run`. With a
     ``client`` it runs on Dask workers, while this process draws the campaign's figures;
     workers that see ``folder`` (``shared_folder``: the local cluster) also write the replay's
-    files themselves, up to two of them sharing its figures, else one sends the run back.
-    Without a client it runs here. Returns the replayed run's metrics (empty without one).
+    files themselves, two of them sharing its figures when there are two, else one sends the
+    run back. Without a client it runs here. Returns the replayed run's metrics (empty
+    without one). If a replay task fails, its error is raised here and ``worst_run/`` may hold
+    only the other part's files; running the command again rewrites them.
     """
     from .campaign import replay_and_write, replay_run
     from .report import write_run
@@ -318,9 +321,11 @@ def write_report(
     if worst is not None and client is not None:
         scenario = campaign.scenario_for(worst).model_dump(mode="python")
         if shared_folder:
-            # The figures are most of the replay's time; two workers halve it (more would
-            # each replay the run for little).
-            parts = max(1, min(2, len(client.nthreads())))
+            # The figures are most of the replay's time; two worker processes halve it (more
+            # would each replay the run for little). Each part asks for its own process, as
+            # matplotlib does not draw from two threads at once.
+            addresses = list(client.nthreads())
+            parts = max(1, min(2, len(addresses)))
             futures = [
                 client.submit(
                     replay_and_write,
@@ -330,6 +335,8 @@ def write_report(
                     part,
                     parts,
                     pure=False,
+                    workers=[addresses[part]] if parts > 1 else None,
+                    allow_other_workers=True,
                 )
                 for part in range(parts)
             ]

@@ -269,6 +269,11 @@ def save_paper_figures(
     Drawn from :func:`thin` of the result: at most 10 001 samples per curve. ``names``
     restricts them to those of :data:`PAPER_FIGURES` named.
     """
+    if isinstance(names, str):
+        names = (names,)
+    unknown = sorted(set(names or ()) - set(PAPER_FIGURES))
+    if unknown:
+        raise ValueError(f"no such figure: {', '.join(unknown)} (see PAPER_FIGURES)")
     ds = thin(ds)
     written = []
     for name, (fn, needs) in PAPER_FIGURES.items():

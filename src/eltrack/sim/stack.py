@@ -16,12 +16,21 @@ __all__ = ["stack_array"]
 
 @cache
 def stack_array(n: int) -> Any:
-    """A compiled function of no argument returning a fresh float64 array of ``n`` entries on
-    the stack of the function it is called (or inlined) in.
+    """A compiled function of no argument that returns a float64 array on the stack.
 
-    The array lives as long as that function's frame and has no runtime owner (it must not be
-    returned or kept). Because it cannot alias anything passed in, the compiler may keep what
-    is read from it in registers across stores to other arrays. Its entries start undefined.
+    Parameters
+    ----------
+    n : int
+        Number of entries (a compile-time constant of the returned function).
+
+    Returns
+    -------
+    intrinsic
+        ``stack()`` for compiled code: a C-contiguous array of ``n`` float64 entries in the
+        frame of the function it is called (or inlined) in, one per frame however often the
+        call runs. The array has no runtime owner and must not be returned or kept beyond that
+        frame; its entries start undefined. Because it cannot alias anything passed in, the
+        compiler may keep what is read from it in registers across stores to other arrays.
     """
 
     @intrinsic
