@@ -959,6 +959,37 @@ LOCAL_CLUSTER_CONFIG = {
 }
 
 
+def _worker_start_method() -> str:
+    """``forkserver`` on Linux (see :func:`_start_forkserver`), else distributed's default."""
+    import multiprocessing
+
+    if sys.platform.startswith("linux") and "forkserver" in multiprocessing.get_all_start_methods():
+        return "forkserver"
+    return "spawn"
+
+
+def _start_forkserver() -> None:
+    """Start multiprocessing's fork server with eltrack's simulation modules imported.
+
+    The embedded cluster's worker processes are then forked from it, each with eltrack,
+    numba and xarray already imported, instead of each importing them afresh (about a second
+    of CPU apiece, before any run starts). Started first thing, the server's imports overlap
+    the client's own start; the fork server has no threads, so forking it is safe. It lives
+    as long as this process, and workers forked from it see the environment variables of the
+    moment it started.
+    """
+    import multiprocessing.forkserver
+
+    import dask
+    from distributed.utils import get_mp_context
+
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+        # First: distributed sets its own preload list on its first call, over any earlier one.
+        ctx = get_mp_context()
+    ctx.set_forkserver_preload(["distributed", "eltrack.campaign", "eltrack.sim.batch"])
+    multiprocessing.forkserver.ensure_running()
+
+
 def _sees_folder(client: Any, cluster: Any) -> bool:
     """Whether the workers share this machine's files (the local cluster, or loopback ones)."""
     if cluster is not None:
@@ -1019,6 +1050,9 @@ def run_campaign(
     import dask
     from distributed import Client, LocalCluster, as_completed
 
+    start_method = _worker_start_method()
+    if client is None and scheduler is None and start_method == "forkserver":
+        _start_forkserver()
     folder = Path(out) if out is not None else None
     done: set[int] = set()
     parts: list[xr.Dataset] = []
@@ -1041,7 +1075,12 @@ def run_campaign(
                 client = Client(scheduler, timeout="30s")
             else:
                 n_workers = workers or cores
-                with dask.config.set(LOCAL_CLUSTER_CONFIG):
+                with dask.config.set(
+                    {
+                        **LOCAL_CLUSTER_CONFIG,
+                        "distributed.worker.multiprocessing-method": start_method,
+                    }
+                ):
                     cluster = LocalCluster(
                         n_workers=n_workers,
                         threads_per_worker=1,
