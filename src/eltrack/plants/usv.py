@@ -181,6 +181,14 @@ def _coriolis_damping(nu, params, out, wc, wd):
     out[8] = wd * d33
 
 
+@njit(cache=True, inline="always")
+def _sincos_reusing(w, t, w_known, s_known, c_known):
+    """``sin(w t), cos(w t)``, reusing the pair already computed for ``w_known`` if equal."""
+    if w == w_known:
+        return s_known, c_known
+    return np.sin(w * t), np.cos(w * t)
+
+
 @njit(cache=True)
 def _disturbance(t, params):
     """Body-frame disturbance ``d_i(t) = o_i + a_i sin(w_i t) + b_i cos(w_i t)``.
@@ -191,21 +199,11 @@ def _disturbance(t, params):
     o = params[_DIST : _DIST + 12]
     s0 = np.sin(o[9] * t)
     c0 = np.cos(o[9] * t)
-    if o[10] == o[9]:
-        s1 = s0
-        c1 = c0
-    else:
-        s1 = np.sin(o[10] * t)
-        c1 = np.cos(o[10] * t)
+    s1, c1 = _sincos_reusing(o[10], t, o[9], s0, c0)
     if o[11] == o[9]:
-        s2 = s0
-        c2 = c0
-    elif o[11] == o[10]:
-        s2 = s1
-        c2 = c1
+        s2, c2 = s0, c0
     else:
-        s2 = np.sin(o[11] * t)
-        c2 = np.cos(o[11] * t)
+        s2, c2 = _sincos_reusing(o[11], t, o[10], s1, c1)
     return (
         o[0] + o[3] * s0 + o[6] * c0,
         o[1] + o[4] * s1 + o[7] * c1,
