@@ -317,16 +317,17 @@ def write_report(
 
     folder = Path(folder)
     worst = worst_run(ds, campaign.spec.output.worst_metric)
-    future = None
+    scenario = None if worst is None else campaign.scenario_for(worst).model_dump(mode="python")
+    writers = []  # the replay's parts, when workers write its files themselves
+    future = None  # the replayed run, when a worker sends it back
     if worst is not None and client is not None:
-        scenario = campaign.scenario_for(worst).model_dump(mode="python")
         if shared_folder:
             # The figures are most of the replay's time; two worker processes halve it (more
             # would each replay the run for little). Each part asks for its own process, as
             # matplotlib does not draw from two threads at once.
             addresses = list(client.nthreads())
             parts = max(1, min(2, len(addresses)))
-            futures = [
+            writers = [
                 client.submit(
                     replay_and_write,
                     scenario,
@@ -340,7 +341,6 @@ def write_report(
                 )
                 for part in range(parts)
             ]
-            future = futures[-1]
         else:
             future = client.submit(replay_run, scenario, pure=False)
     write_runs_csv(ds, folder / "runs.csv")
@@ -352,13 +352,9 @@ def write_report(
         save_figure(fig, folder, "sensitivity")
     if worst is None:
         return {}
-    if future is not None and shared_folder:
-        for fut in futures[:-1]:
-            fut.result()
-        return future.result()
-    if future is not None:
-        replay = future.result()
-    else:
-        replay = replay_run(campaign.scenario_for(worst).model_dump(mode="python"))
+    if writers:
+        # Every part is awaited; the last one wrote metrics.json.
+        return [fut.result() for fut in writers][-1]
+    replay = future.result() if future is not None else replay_run(scenario)
     replay.attrs["campaign_run"] = worst
     return write_run(replay, folder / "worst_run")
