@@ -84,9 +84,11 @@ def matvec(A: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
 def dot_at(x: np.ndarray, ox: int, y: np.ndarray, oy: int, m: int) -> float:
     """Inner product of ``x[ox:ox+m]`` and ``y[oy:oy+m]``.
 
-    Four interleaved partial sums, added pairwise at the end: a fixed summation order that
-    the compiler can vectorize, where one running sum is a serial chain of m dependent
-    additions (measured: the 50-term network sum was an eighth of the law's time).
+    Four interleaved partial sums, added pairwise at the end: a fixed summation order with
+    four independent chains the processor overlaps, where one running sum is a serial chain
+    of m dependent additions (measured: the 50-term network sum was an eighth of the law's
+    time). The compiled code stays scalar; an eight-lane form on a stack accumulator was no
+    faster.
     """
     s0 = 0.0
     s1 = 0.0

@@ -115,7 +115,7 @@ def rbf_features(a, na, b, nb, params, oc, ow, q, h, oh):
     The law passes ``a = p`` and ``b = v`` as they are. ``params[oc:]`` holds the layout of
     :meth:`RBFNetwork.packed` with rows of length q (the padded node count): centers
     transposed at ``params[oc:oc+(na+nb)*q]``, ``1/g_l^2`` at ``params[ow:ow+q]``. The
-    features go to ``h[oh:oh+q]`` (a padding node has weight 0 and feature 1), which must be
+    features go to ``h[oh:oh+q]`` (a padding node's feature is 1 and is never read), which must be
     another array than ``a`` and ``b``: the compiler can then
     vectorize the loop over nodes (measured: with ``Z`` in the same buffer as ``h`` it ran
     scalar, and accumulating one input component at a time over all nodes was a tenth
