@@ -22,6 +22,7 @@ from typer.testing import CliRunner
 from eltrack.campaign import (
     INVALID,
     CampaignError,
+    _plan_chunks,
     load_campaign,
     open_campaign,
     run_campaign,
@@ -203,6 +204,27 @@ def test_bad_toml_and_bad_command_line_exit_2(tmp_path):
 
 
 # --- running on Dask --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("pending", "size", "slots"),
+    [(range(1000), 25, 2), ([i for i in range(300) if i % 70], 10, 4), (range(7), 100, 2)],
+)
+def test_chunks_cover_the_pending_runs_once_and_shrink_toward_the_end(pending, size, slots):
+    pending = list(pending)
+    chunks = _plan_chunks(pending, size, slots)
+    assert [i for c in chunks for i in c] == pending
+    assert all(c == list(range(c[0], c[0] + len(c))) for c in chunks)
+    sizes = [len(c) for c in chunks]
+    assert max(sizes) <= size
+    # Guided: no chunk takes more than a (2 * slots)-th of what is left from it on, and none is
+    # cut below an eighth of the size unless its block of consecutive runs ends there.
+    left = len(pending)
+    for c in chunks:
+        assert len(c) <= max(math.ceil(size / 8), math.ceil(left / (2 * slots)))
+        ends_block = c[-1] + 1 not in pending
+        assert len(c) >= math.ceil(size / 8) or ends_block or len(c) == left
+        left -= len(c)
 
 
 def test_results_do_not_depend_on_workers_or_chunks(tmp_path, client):

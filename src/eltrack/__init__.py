@@ -2,48 +2,63 @@
 
 The public API, re-exported explicitly. Data flows one way: scenario -> plant, reference,
 controller -> simulator -> result (xarray Dataset) -> metrics, plots.
+
+The names below are imported on first use (PEP 562): ``import eltrack``, and the ``eltrack``
+command before it knows which command it runs, then cost milliseconds instead of the second
+that importing numba, xarray and Dask takes. That second matters to ``eltrack campaign``,
+which starts its workers' fork server first (:mod:`eltrack.forkserver`) so that the workers'
+imports run beside the command's own.
 """
 
-from .campaign import Campaign as Campaign
-from .campaign import CampaignError as CampaignError
-from .campaign import load_campaign as load_campaign
-from .campaign import open_campaign as open_campaign
-from .campaign import run_campaign as run_campaign
-from .compare import Comparison as Comparison
-from .compare import compare as run_comparison
-from .controllers.base import Controller as Controller
-from .controllers.computed_torque import computed_torque_controller as computed_torque_controller
-from .controllers.pid import pid_controller as pid_controller
-from .controllers.ranb import ranb_controller as ranb_controller
-from .controllers.sliding_mode import sliding_mode_controller as sliding_mode_controller
-from .experiment import run_scenario as run_scenario
-from .metrics import compute_metrics as compute_metrics
-from .nn.rbf import RBFNetwork as RBFNetwork
-from .plants.arm2 import arm2_plant as arm2_plant
-from .plants.base import Plant as Plant
-from .plants.el import PythonModel as PythonModel
-from .plants.el import el_plant as el_plant
-from .plants.el import model_plant as model_plant
-from .plants.urdf import urdf_plant as urdf_plant
-from .plants.usv import usv_plant as usv_plant
-from .plots import save_paper_figures as save_paper_figures
-from .realtime import ControllerStepper as ControllerStepper
-from .realtime import ControllerStoppedError as ControllerStoppedError
-from .references import Reference as Reference
-from .references import circle_reference as circle_reference
-from .references import figure_eight_reference as figure_eight_reference
-from .references import sinusoid_reference as sinusoid_reference
-from .result import load_dataset as load_dataset
-from .result import save_dataset as save_dataset
-from .scenario import Scenario as Scenario
-from .scenario import ScenarioError as ScenarioError
-from .scenario import load_scenario as load_scenario
-from .sim.batch import simulate_batch as simulate_batch
-from .sim.simulate import simulate as simulate
-from .sweep import Sweep as Sweep
-from .sweep import sweep as run_sweep
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
+
+# Public name -> (module, name in it). The TYPE_CHECKING imports below list the same pairs for
+# type checkers and editors, and __all__ names them again; a test keeps the three equal.
+_EXPORTS: dict[str, tuple[str, str]] = {
+    "Campaign": (".campaign", "Campaign"),
+    "CampaignError": (".campaign", "CampaignError"),
+    "Comparison": (".compare", "Comparison"),
+    "Controller": (".controllers.base", "Controller"),
+    "ControllerStepper": (".realtime", "ControllerStepper"),
+    "ControllerStoppedError": (".realtime", "ControllerStoppedError"),
+    "Plant": (".plants.base", "Plant"),
+    "PythonModel": (".plants.el", "PythonModel"),
+    "RBFNetwork": (".nn.rbf", "RBFNetwork"),
+    "Reference": (".references", "Reference"),
+    "Scenario": (".scenario", "Scenario"),
+    "ScenarioError": (".scenario", "ScenarioError"),
+    "Sweep": (".sweep", "Sweep"),
+    "arm2_plant": (".plants.arm2", "arm2_plant"),
+    "circle_reference": (".references", "circle_reference"),
+    "compute_metrics": (".metrics", "compute_metrics"),
+    "computed_torque_controller": (".controllers.computed_torque", "computed_torque_controller"),
+    "el_plant": (".plants.el", "el_plant"),
+    "figure_eight_reference": (".references", "figure_eight_reference"),
+    "load_campaign": (".campaign", "load_campaign"),
+    "load_dataset": (".result", "load_dataset"),
+    "load_scenario": (".scenario", "load_scenario"),
+    "model_plant": (".plants.el", "model_plant"),
+    "open_campaign": (".campaign", "open_campaign"),
+    "pid_controller": (".controllers.pid", "pid_controller"),
+    "ranb_controller": (".controllers.ranb", "ranb_controller"),
+    "run_campaign": (".campaign", "run_campaign"),
+    "run_comparison": (".compare", "compare"),
+    "run_scenario": (".experiment", "run_scenario"),
+    "run_sweep": (".sweep", "sweep"),
+    "save_dataset": (".result", "save_dataset"),
+    "save_paper_figures": (".plots", "save_paper_figures"),
+    "simulate": (".sim.simulate", "simulate"),
+    "simulate_batch": (".sim.batch", "simulate_batch"),
+    "sinusoid_reference": (".references", "sinusoid_reference"),
+    "sliding_mode_controller": (".controllers.sliding_mode", "sliding_mode_controller"),
+    "urdf_plant": (".plants.urdf", "urdf_plant"),
+    "usv_plant": (".plants.usv", "usv_plant"),
+}
 
 __all__ = [
     "Campaign",
@@ -85,3 +100,60 @@ __all__ = [
     "urdf_plant",
     "usv_plant",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module, attribute = _EXPORTS[name]
+    except KeyError:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module, __name__), attribute)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})
+
+
+if TYPE_CHECKING:
+    from .campaign import Campaign as Campaign
+    from .campaign import CampaignError as CampaignError
+    from .campaign import load_campaign as load_campaign
+    from .campaign import open_campaign as open_campaign
+    from .campaign import run_campaign as run_campaign
+    from .compare import Comparison as Comparison
+    from .compare import compare as run_comparison
+    from .controllers.base import Controller as Controller
+    from .controllers.computed_torque import (
+        computed_torque_controller as computed_torque_controller,
+    )
+    from .controllers.pid import pid_controller as pid_controller
+    from .controllers.ranb import ranb_controller as ranb_controller
+    from .controllers.sliding_mode import sliding_mode_controller as sliding_mode_controller
+    from .experiment import run_scenario as run_scenario
+    from .metrics import compute_metrics as compute_metrics
+    from .nn.rbf import RBFNetwork as RBFNetwork
+    from .plants.arm2 import arm2_plant as arm2_plant
+    from .plants.base import Plant as Plant
+    from .plants.el import PythonModel as PythonModel
+    from .plants.el import el_plant as el_plant
+    from .plants.el import model_plant as model_plant
+    from .plants.urdf import urdf_plant as urdf_plant
+    from .plants.usv import usv_plant as usv_plant
+    from .plots import save_paper_figures as save_paper_figures
+    from .realtime import ControllerStepper as ControllerStepper
+    from .realtime import ControllerStoppedError as ControllerStoppedError
+    from .references import Reference as Reference
+    from .references import circle_reference as circle_reference
+    from .references import figure_eight_reference as figure_eight_reference
+    from .references import sinusoid_reference as sinusoid_reference
+    from .result import load_dataset as load_dataset
+    from .result import save_dataset as save_dataset
+    from .scenario import Scenario as Scenario
+    from .scenario import ScenarioError as ScenarioError
+    from .scenario import load_scenario as load_scenario
+    from .sim.batch import simulate_batch as simulate_batch
+    from .sim.simulate import simulate as simulate
+    from .sweep import Sweep as Sweep
+    from .sweep import sweep as run_sweep

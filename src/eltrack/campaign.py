@@ -36,6 +36,7 @@ import xarray as xr
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .atomic import atomic_path
+from .forkserver import start_forkserver, worker_start_method
 from .metrics import METRIC_NAMES, run_metrics
 from .result import make_dataset, status_text
 from .scenario import Scenario, ScenarioError, load_scenario
@@ -716,12 +717,25 @@ def _finished_chunks(folder: Path) -> list[tuple[int, int, Path]]:
     return out
 
 
-def _plan_chunks(pending: Sequence[int], size: int) -> list[list[int]]:
-    """Consecutive pending runs, cut into chunks of at most ``size``."""
+def _plan_chunks(pending: Sequence[int], size: int, slots: int = 1) -> list[list[int]]:
+    """Consecutive pending runs, cut into chunks of at most ``size``.
+
+    Toward the end the chunks shrink, to no less than an eighth of ``size``: a chunk takes at
+    most a ``2 * slots``-th of the runs not yet planned (guided self-scheduling, Polychronopoulos
+    and Kuck, 1987). The workers' last chunks are then short and they finish close together,
+    instead of one idling through another's last full chunk (docs/performance.md).
+    """
+    smallest = max(1, math.ceil(size / 8))
+    left = len(pending)
     chunks: list[list[int]] = []
     for _, grp in itertools.groupby(enumerate(pending), key=lambda t: t[1] - t[0]):
         block = [i for _, i in grp]
-        chunks += [block[k : k + size] for k in range(0, len(block), size)]
+        k = 0
+        while k < len(block):
+            take = min(size, max(smallest, math.ceil(left / (2 * max(1, slots)))))
+            chunks.append(block[k : k + take])
+            k += len(chunks[-1])
+            left -= len(chunks[-1])
     return chunks
 
 
@@ -959,37 +973,6 @@ LOCAL_CLUSTER_CONFIG = {
 }
 
 
-def _worker_start_method() -> str:
-    """``forkserver`` on Linux (see :func:`_start_forkserver`), else distributed's default."""
-    import multiprocessing
-
-    if sys.platform.startswith("linux") and "forkserver" in multiprocessing.get_all_start_methods():
-        return "forkserver"
-    return "spawn"
-
-
-def _start_forkserver() -> None:
-    """Start multiprocessing's fork server with eltrack's simulation modules imported.
-
-    The embedded cluster's worker processes are then forked from it, each with eltrack,
-    numba and xarray already imported, instead of each importing them afresh (about a second
-    of CPU apiece, before any run starts). Started first thing, the server's imports overlap
-    the client's own start; the fork server has no threads, so forking it is safe. It lives
-    as long as this process, and workers forked from it see the environment variables of the
-    moment it started.
-    """
-    import multiprocessing.forkserver
-
-    import dask
-    from distributed.utils import get_mp_context
-
-    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
-        # First: distributed sets its own preload list on its first call, over any earlier one.
-        ctx = get_mp_context()
-    ctx.set_forkserver_preload(["distributed", "eltrack.campaign", "eltrack.sim.batch"])
-    multiprocessing.forkserver.ensure_running()
-
-
 def _sees_folder(client: Any, cluster: Any) -> bool:
     """Whether the workers share this machine's files (the local cluster, or loopback ones)."""
     if cluster is not None:
@@ -1050,9 +1033,9 @@ def run_campaign(
     import dask
     from distributed import Client, LocalCluster, as_completed
 
-    start_method = _worker_start_method()
-    if client is None and scheduler is None and start_method == "forkserver":
-        _start_forkserver()
+    start_method = worker_start_method()
+    if client is None and scheduler is None:
+        start_forkserver()
     folder = Path(out) if out is not None else None
     done: set[int] = set()
     parts: list[xr.Dataset] = []
@@ -1100,7 +1083,7 @@ def run_campaign(
         threads = threads or 1
         base = campaign.scenario.model_dump(mode="python")
         futures = {}
-        for block in _plan_chunks(pending, size):
+        for block in _plan_chunks(pending, size, slots):
             task = ChunkTask(
                 scenario=base,
                 runs=tuple((i, campaign.overrides(i)) for i in block),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
@@ -12,9 +12,11 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from .experiment import run_scenario
-from .report import metrics_table, write_run
-from .scenario import Scenario, ScenarioError, builtin_scenarios, load_scenario, parse_overrides
+# The simulation's modules (numba, xarray) are imported by the commands that use them: the
+# command line starts in a tenth of a second, and ``campaign`` starts its workers' fork server
+# before importing them (docs/performance.md).
+if TYPE_CHECKING:
+    from .scenario import Scenario
 
 app = typer.Typer(
     add_completion=False,
@@ -54,6 +56,10 @@ def _writable_folder(out: Path) -> None:
 
 
 def _execute(scenario: Scenario, out: Path) -> None:
+    from .experiment import run_scenario
+    from .report import metrics_table, write_run
+    from .scenario import ScenarioError
+
     try:
         scenario.build()
     except (ScenarioError, ValueError, FileNotFoundError) as exc:
@@ -100,6 +106,8 @@ def reproduce(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/paper_usv"),
 ) -> None:
     """Run the paper's experiment (Section 4) and write its figures, data and metrics."""
+    from .scenario import ScenarioError, load_scenario
+
     try:
         scenario = load_scenario("paper_usv")
     except ScenarioError as exc:
@@ -114,6 +122,8 @@ def run(
     set_: SetOption = None,
 ) -> None:
     """Run a scenario and write results.nc, metrics.json and figures."""
+    from .scenario import ScenarioError, load_scenario, parse_overrides
+
     try:
         sc = load_scenario(scenario, parse_overrides(set_ or []))
     except ScenarioError as exc:
@@ -124,6 +134,8 @@ def run(
 @app.command()
 def scenarios() -> None:
     """List the built-in scenarios."""
+    from .scenario import builtin_scenarios
+
     table = Table(show_header=True, header_style="bold")
     table.add_column("name")
     table.add_column("description")
@@ -156,6 +168,12 @@ def campaign(
     ] = None,
 ) -> None:
     """Run a campaign of many runs (Monte Carlo, sweeps) on Dask; resumable."""
+    if scheduler is None:
+        from .forkserver import start_forkserver
+
+        # First: the fork server imports what the workers need while this process imports
+        # the same for itself.
+        start_forkserver()
     from .campaign_cli import run_campaign_command
 
     code = run_campaign_command(
@@ -191,6 +209,7 @@ def compare(
     """Run every controller on one scenario; write comparison.csv/.md and overlay figures."""
     from .compare import compare as run_comparison
     from .compare import parse_controller_names
+    from .scenario import ScenarioError, load_scenario, parse_overrides
 
     try:
         sc = load_scenario(scenario, parse_overrides(set_ or []))
@@ -224,6 +243,7 @@ def sweep(
     set_: SetOption = None,
 ) -> None:
     """Run a scenario along one parameter; write sweep.csv/.md and a figure (with eq. 27)."""
+    from .scenario import ScenarioError, load_scenario, parse_overrides
     from .sweep import parse_values
     from .sweep import sweep as run_sweep
 
