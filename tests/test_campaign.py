@@ -261,10 +261,40 @@ def test_results_do_not_depend_on_workers_or_chunks(tmp_path, client):
     replay = json.loads((out / "worst_run" / "metrics.json").read_text())
     assert replay["rms_z1"] == two["rms_z1"].values[worst]
     assert "| rms_z1 | 10 |" in (out / "summary.md").read_text()
-    # Two workers shared the replay's writing: every figure and the data file are there.
+    # The replay's files went out as one task each: every figure and the data file are there.
     written = {p.name for p in (out / "worst_run").iterdir()}
     expected = {f"{name}.{fmt}" for name in PAPER_FIGURES for fmt in ("png", "svg")}
     assert expected | {"results.nc", "metrics.json"} <= written
+
+
+def test_a_process_replays_the_worst_run_once_for_its_tasks(tmp_path, monkeypatch):
+    import eltrack.campaign as campaign_module
+
+    campaign = load_campaign(_spec(tmp_path, runs=2))
+    scenario = campaign.scenario_for(1).model_dump(mode="python")
+    replays = []
+    real = campaign_module.replay_run
+
+    def counted(sc):
+        replays.append(sc)
+        return real(sc)
+
+    monkeypatch.setattr(campaign_module, "replay_run", counted)
+    monkeypatch.setattr(campaign_module, "_LAST_REPLAY", [])
+    folder = tmp_path / "worst"
+    data = campaign_module.replay_and_write(scenario, str(folder), 1, (), True)
+    figure = campaign_module.replay_and_write(scenario, str(folder), 1, ("fig6_lambda",))
+    assert len(replays) == 1 and data == figure
+    assert {p.name for p in folder.iterdir()} == {
+        "results.nc",
+        "metrics.json",
+        "fig6_lambda.png",
+        "fig6_lambda.svg",
+    }
+    # Another run is replayed afresh.
+    other = campaign.scenario_for(0).model_dump(mode="python")
+    campaign_module.replay_and_write(other, str(tmp_path / "other"), 0, ("fig7_weight_norm",))
+    assert len(replays) == 2
 
 
 def test_a_diverging_run_is_a_row_and_the_campaign_goes_on(tmp_path, client):

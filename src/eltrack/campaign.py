@@ -24,6 +24,7 @@ import os
 import re
 import socket
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -678,22 +679,38 @@ def replay_run(scenario: dict[str, Any]) -> xr.Dataset:
     return run_scenario(Scenario.model_validate(scenario))
 
 
-def replay_and_write(
-    scenario: dict[str, Any], folder: str, run: int, part: int = 0, parts: int = 1
-) -> dict[str, Any]:
-    """Replay one run and write it with :func:`eltrack.report.write_run`; returns its metrics.
+# The process's last replay, (scenario as JSON, result): kept for its next task on the same
+# run. Guarded by the lock, as matplotlib does not draw from two threads of a process at once
+# (a worker with many threads).
+_LAST_REPLAY: list[tuple[str, xr.Dataset]] = []
+_REPLAYING = threading.Lock()
 
-    With ``parts > 1``, ``parts`` tasks share the writing: each replays the run (a fraction
-    of a second, less than sending its full series between processes would take) and draws
-    every ``parts``-th figure from its ``part``; the last part also writes the data files.
+
+def replay_and_write(
+    scenario: dict[str, Any],
+    folder: str,
+    run: int,
+    figures: Sequence[str] = (),
+    data: bool = False,
+) -> dict[str, Any]:
+    """Replay one run and write part of it with :func:`eltrack.report.write_run`.
+
+    One task per file group: ``data=True`` writes ``results.nc`` and ``metrics.json``, and
+    ``figures`` names the figures to draw (:data:`eltrack.plots.PAPER_FIGURES`). A process
+    replays the run once (a fraction of a second, less than sending its full series between
+    processes would take) and keeps it for its next task on the same run, so the tasks can
+    spread over the workers as they come free. Returns the run's metrics.
     """
-    from .plots import PAPER_FIGURES
     from .report import write_run
 
-    ds = replay_run(scenario)
-    ds.attrs["campaign_run"] = run
-    names = list(PAPER_FIGURES)[part::parts]
-    return write_run(ds, folder, figures=names, data=part == parts - 1)
+    key = json.dumps(scenario, sort_keys=True, default=repr)
+    with _REPLAYING:
+        if not _LAST_REPLAY or _LAST_REPLAY[0][0] != key:
+            _LAST_REPLAY.clear()
+            _LAST_REPLAY.append((key, replay_run(scenario)))
+        ds = _LAST_REPLAY[0][1]
+        ds.attrs["campaign_run"] = run
+        return write_run(ds, folder, figures=list(figures), data=data)
 
 
 # --- the client side ------------------------------------------------------------------------

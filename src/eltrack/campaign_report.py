@@ -19,7 +19,7 @@ import xarray as xr
 
 from .atomic import atomic_path
 from .controllers.base import OK
-from .plots import save_figure, subplots
+from .plots import PAPER_FIGURES, save_figure, subplots
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -307,10 +307,10 @@ def write_report(
     The replay goes to ``folder/worst_run/`` through :func:`eltrack.report.write_run`. With a
     ``client`` it runs on Dask workers, while this process draws the campaign's figures;
     workers that see ``folder`` (``shared_folder``: the local cluster) also write the replay's
-    files themselves, two of them sharing its figures when there are two, else one sends the
-    run back. Without a client it runs here. Returns the replayed run's metrics (empty
-    without one). If a replay task fails, its error is raised here and ``worst_run/`` may hold
-    only the other part's files; running the command again rewrites them.
+    files themselves, one task for the data files and one per figure, else one sends the run
+    back. Without a client it runs here. Returns the replayed run's metrics (empty without
+    one). If a replay task fails, its error is raised here and ``worst_run/`` may hold only the
+    other tasks' files; running the command again rewrites them.
     """
     from .campaign import replay_and_write, replay_run
     from .report import write_run
@@ -318,28 +318,18 @@ def write_report(
     folder = Path(folder)
     worst = worst_run(ds, campaign.spec.output.worst_metric)
     scenario = None if worst is None else campaign.scenario_for(worst).model_dump(mode="python")
-    writers = []  # the replay's parts, when workers write its files themselves
+    writers = []  # the replay's files, when workers write them themselves
     future = None  # the replayed run, when a worker sends it back
     if worst is not None and client is not None:
         if shared_folder:
-            # The figures are most of the replay's time; two worker processes halve it (more
-            # would each replay the run for little). Each part asks for its own process, as
-            # matplotlib does not draw from two threads at once.
-            addresses = list(client.nthreads())
-            parts = max(1, min(2, len(addresses)))
+            # One task for the data files, then one per figure: the figures are most of the
+            # replay's time, and the scheduler hands them to the workers as they come free.
+            # Each worker replays the run once, for its first task (eltrack.campaign).
+            target = str(folder / "worst_run")
+            groups = [((), True)] + [((name,), False) for name in PAPER_FIGURES]
             writers = [
-                client.submit(
-                    replay_and_write,
-                    scenario,
-                    str(folder / "worst_run"),
-                    worst,
-                    part,
-                    parts,
-                    pure=False,
-                    workers=[addresses[part]] if parts > 1 else None,
-                    allow_other_workers=True,
-                )
-                for part in range(parts)
+                client.submit(replay_and_write, scenario, target, worst, names, data, pure=False)
+                for names, data in groups
             ]
         else:
             future = client.submit(replay_run, scenario, pure=False)
@@ -353,8 +343,8 @@ def write_report(
     if worst is None:
         return {}
     if writers:
-        # Every part is awaited; the last one wrote metrics.json.
-        return [fut.result() for fut in writers][-1]
+        # Every task is awaited; the first wrote metrics.json.
+        return [fut.result() for fut in writers][0]
     replay = future.result() if future is not None else replay_run(scenario)
     replay.attrs["campaign_run"] = worst
     return write_run(replay, folder / "worst_run")
