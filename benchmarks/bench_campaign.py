@@ -10,11 +10,14 @@ model error, 100 s at dt = 1 ms unless ``--horizon`` says otherwise):
    directory) and with the cache warm, the time to have the batch kernel ready;
 4. ``eltrack campaign`` on the same runs, as a command, timed from start to exit (cluster
    start, workers, chunk files, runs.csv, summaries, figures, worst-run replay), and its ratio
-   to the direct batch call.
+   to the direct batch call;
+5. the direct batch call again. The machine's speed drifts by several per cent within
+   minutes, so the campaign is compared with the mean of the direct calls made just before
+   and just after it (both are printed, and the ratio to each).
 
 The last line is one JSON object: ``batch_us_per_run_step_per_core``, ``single_us_per_step``,
 ``campaign_1000_s`` (measured when ``--runs 1000``, else scaled from the measured run rate and
-marked ``campaign_1000_estimated``), ``dask_overhead`` (campaign time / direct batch time - 1),
+marked ``campaign_1000_estimated``), ``dask_overhead`` (campaign time / mean direct batch time - 1),
 and the other figures printed above it.
 
 Usage: ``python benchmarks/bench_campaign.py [--runs N] [--horizon T] [--workers W]``
@@ -98,11 +101,15 @@ def main() -> None:
 
     # 2. The batch kernel, directly: build every run, one call, threads on every core.
     simulate_batch([(plant, reference, controller)], sim.dt, 10 * sim.dt, threads=cores)
-    start = time.perf_counter()
-    components = [campaign.scenario_for(i).build() for i in range(args.runs)]
-    build_s = time.perf_counter() - start
-    _, timings = simulate_batch(components, sim.dt, sim.horizon, threads=cores)
-    direct_s = time.perf_counter() - start
+
+    def direct_call() -> tuple[float, float, list, object]:
+        start = time.perf_counter()
+        components = [campaign.scenario_for(i).build() for i in range(args.runs)]
+        build_s = time.perf_counter() - start
+        _, timings = simulate_batch(components, sim.dt, sim.horizon, threads=cores)
+        return time.perf_counter() - start, build_s, components, timings
+
+    direct_before, build_s, components, timings = direct_call()
     run_steps = args.runs * n_steps
     batch_us = timings.wall_s * cores / run_steps * 1e6
     print(
@@ -147,13 +154,22 @@ def main() -> None:
         campaign_s = time.perf_counter() - start
         session = json.loads((out / "campaign.json").read_text())["last_session"]
     chunks_s = session["wall_s"]
+
+    # 5. The direct call again, after the campaign.
+    direct_after = direct_call()[0]
+    direct_s = 0.5 * (direct_before + direct_after)
     overhead = campaign_s / direct_s - 1.0
     print(
         f"eltrack campaign       {campaign_s:8.1f} s end to end ({args.runs / campaign_s:.3g} "
         f"runs/s; last chunk after {chunks_s:.1f} s, then the report) on "
         f"{session['workers']} workers, chunks of {session['chunk_size']}"
     )
-    print(f"direct batch call      {direct_s:8.1f} s  ->  Dask overhead {100 * overhead:+.1f} %")
+    print(
+        f"direct batch call      {direct_before:8.1f} s before, {direct_after:.1f} s after "
+        f"({100 * (campaign_s / direct_before - 1):+.1f} %, "
+        f"{100 * (campaign_s / direct_after - 1):+.1f} %)"
+    )
+    print(f"  mean                 {direct_s:8.1f} s  ->  Dask overhead {100 * overhead:+.1f} %")
     if args.runs == 1000:
         campaign_1000 = campaign_s
         estimated = False
@@ -175,6 +191,8 @@ def main() -> None:
                 "cores": cores,
                 "campaign_s": round(campaign_s, 2),
                 "direct_batch_s": round(direct_s, 2),
+                "direct_batch_before_s": round(direct_before, 2),
+                "direct_batch_after_s": round(direct_after, 2),
                 "batch_serial_us_per_run_step": round(serial_us, 4),
                 "compile_cold_s": round(cold["compile_s"], 2),
                 "compile_warm_s": round(warm["compile_s"], 4),

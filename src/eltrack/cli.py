@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -271,7 +272,13 @@ def sweep(
 
 def main() -> None:
     """Entry point of the ``eltrack`` command."""
-    app()
+    try:
+        app()
+    finally:
+        # The interpreter's last garbage collection walks every object still alive, numba's,
+        # xarray's and Dask's included: 0.6-0.9 s after a campaign. Frozen objects are
+        # skipped. Every file was closed by then, and what must run at exit runs from atexit.
+        gc.freeze()
 
 
 if __name__ == "__main__":

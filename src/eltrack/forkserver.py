@@ -15,18 +15,8 @@ import sys
 
 __all__ = ["PRELOAD", "start_forkserver", "worker_start_method"]
 
-# What every worker needs: Dask's worker; the campaign's task, the batched kernel it calls and
-# numba's target set up (eltrack.sim.warm); and matplotlib's figure and backends for the
-# worst run's replay, which two workers draw after the last chunk (0.25 s of imports each).
-PRELOAD = [
-    "distributed",
-    "eltrack.campaign",
-    "eltrack.sim.batch",
-    "eltrack.sim.warm",
-    "matplotlib.figure",
-    "matplotlib.backends.backend_agg",
-    "matplotlib.backends.backend_svg",
-]
+# The workers' starting point: imports, numba set up, objects frozen (see the module).
+PRELOAD = ["eltrack.worker_image"]
 
 
 def worker_start_method() -> str:
