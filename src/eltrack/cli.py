@@ -39,6 +39,14 @@ SetOption = Annotated[
 EXIT_STOPPED = 1
 
 
+def _imported() -> None:
+    # Called by a command once it has imported what it uses: the modules' objects (a few
+    # hundred thousand, numba's, xarray's and matplotlib's) live until the process ends, so
+    # they are left out of the garbage collector's sweeps, each of which walked them all
+    # (0.1 s apiece, several per command).
+    gc.freeze()
+
+
 def _fail(message: str) -> typer.Exit:
     # Escaped: messages quote user input and library text, where "[j]" is not rich markup.
     err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
@@ -61,6 +69,7 @@ def _execute(scenario: Scenario, out: Path) -> None:
     from .report import metrics_table, write_run
     from .scenario import ScenarioError
 
+    _imported()
     try:
         scenario.build()
     except (ScenarioError, ValueError, FileNotFoundError) as exc:
@@ -177,6 +186,8 @@ def campaign(
         start_forkserver()
     from .campaign_cli import run_campaign_command
 
+    _imported()
+
     code = run_campaign_command(
         spec, out, runs, set_ or [], workers, scheduler, chunk_size, threads, console, err_console
     )
@@ -211,6 +222,8 @@ def compare(
     from .compare import compare as run_comparison
     from .compare import parse_controller_names
     from .scenario import ScenarioError, load_scenario, parse_overrides
+
+    _imported()
 
     try:
         sc = load_scenario(scenario, parse_overrides(set_ or []))
@@ -247,6 +260,8 @@ def sweep(
     from .scenario import ScenarioError, load_scenario, parse_overrides
     from .sweep import parse_values
     from .sweep import sweep as run_sweep
+
+    _imported()
 
     try:
         sc = load_scenario(scenario, parse_overrides(set_ or []))
