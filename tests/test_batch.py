@@ -113,3 +113,49 @@ def test_interpreted_batch_matches_interpreted_simulate():
     for res, c in zip(runs, comps, strict=True):
         ds = simulate(*c, dt=DT, horizon=0.02, compiled=False)
         _same_metrics(run_metrics(res), compute_metrics(ds))
+
+
+def _longest_stall_during(call) -> tuple[float, float]:
+    """(longest pause of this thread's loop, duration of ``call``) with ``call`` in a thread."""
+    import threading
+    import time
+
+    done = threading.Event()
+    took = []
+
+    def target():
+        start = time.perf_counter()
+        call()
+        took.append(time.perf_counter() - start)
+        done.set()
+
+    worker = threading.Thread(target=target)
+    worker.start()
+    longest, last = 0.0, time.perf_counter()
+    while not done.is_set():
+        now = time.perf_counter()
+        longest, last = max(longest, now - last), now
+    worker.join()
+    return longest, took[0]
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_the_compiled_calls_release_the_gil(components, threads):
+    # A kernel holding the GIL would stop this thread for the whole compiled call, most of the
+    # call's duration; without it this thread only waits for the operating system's
+    # scheduler, milliseconds.
+    from eltrack.sim.simulate import run_loop
+
+    plant, reference, controller = components[0]
+    loop = build_closed_loop(plant, reference, controller)
+    simulate_batch([components[0]], DT, 0.01, threads=threads)
+    run_loop(loop, plant, reference, controller, DT, 10)
+    stall, took = _longest_stall_during(
+        lambda: simulate_batch(components[:2] * 2, DT, 200.0, threads=threads)
+    )
+    assert stall < 0.3 * took, (stall, took)
+    # The single-run driver in one call (simulate makes fifty, for its progress callback).
+    stall, took = _longest_stall_during(
+        lambda: run_loop(loop, plant, reference, controller, DT, 400_000, 1000, chunks=1)
+    )
+    assert stall < 0.3 * took, (stall, took)

@@ -64,7 +64,8 @@ def _compiled_step(
         "NC": nc,
     }
     kernels = (reference_kernel, controller_kernel, controller_monitor)
-    return njit(cache=cacheable(kernels))(specialize(_step_template, space))
+    # Without the GIL: the caller's other threads (I/O, logging) run during a step.
+    return njit(cache=cacheable(kernels), nogil=True)(specialize(_step_template, space))
 
 
 class ControllerStoppedError(RuntimeError):

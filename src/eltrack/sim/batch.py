@@ -137,7 +137,11 @@ def batch_kernel(loop: ClosedLoop, parallel: bool = True) -> Callable:
     )
     if not loop.compiled:
         return fn
-    return njit(parallel=bool(parallel), cache=_disk_cached(loop.advance))(fn)
+    # Without the GIL: a Dask worker's event loop answers the scheduler and sends finished
+    # chunks while the next one runs (with it, a chunk's result waited for the end of the
+    # next), and chunks in the threads of one worker run side by side. An objmode block in a
+    # user's kernel takes the GIL for itself.
+    return njit(parallel=bool(parallel), cache=_disk_cached(loop.advance), nogil=True)(fn)
 
 
 @dataclass(frozen=True)

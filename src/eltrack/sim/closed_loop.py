@@ -508,7 +508,9 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled):
         # they are compiled once, inside it, rather than as separate libraries.
         space["step"] = njit(inline="always")(specialize(rk4_step_template, space))
         space["keep_last"] = njit(inline="always")(specialize(_keep_last_template, space))
-        advance_fn = njit(cache=cache)(specialize(_advance_template, space))
+        # Without the GIL, like the batch kernel (eltrack.sim.batch): other Python threads run
+        # while a run simulates.
+        advance_fn = njit(cache=cache, nogil=True)(specialize(_advance_template, space))
         step_fn = make_rk4_step(rhs_fn)
     else:
         space["plant_state"] = specialize(_plant_state_view_template, space)
