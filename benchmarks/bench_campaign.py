@@ -4,10 +4,11 @@ In one run, on the runs of ``examples/campaign_paper.toml`` (the paper scenario 
 model error, 100 s at dt = 1 ms unless ``--horizon`` says otherwise):
 
 1. the single-run kernel: one run through ``run_loop`` after compilation, µs per RK4 step;
-2. the batch kernel called directly in this process on every run of the campaign, numba
-   threads on every core: µs per run-step per core (wall time x cores / run-steps);
-3. the kernel's compile cost: with an empty numba cache (a fresh process, a fresh cache
+2. the kernel's compile cost: with an empty numba cache (a fresh process, a fresh cache
    directory) and with the cache warm, the time to have the batch kernel ready;
+3. the batch kernel on one thread (a few runs), then called directly in this process on every
+   run of the campaign, numba threads on every core: µs per run-step per core (wall time x
+   cores / run-steps);
 4. ``eltrack campaign`` on the same runs, as a command, timed from start to exit (cluster
    start, workers, chunk files, runs.csv, summaries, figures, worst-run replay), and its ratio
    to the direct batch call;
@@ -99,29 +100,8 @@ def main() -> None:
     single_us = raw.sim_wall_s / n_steps * 1e6
     print(f"single-run kernel      {single_us:8.3f} us per step")
 
-    # 2. The batch kernel, directly: build every run, one call, threads on every core.
-    simulate_batch([(plant, reference, controller)], sim.dt, 10 * sim.dt, threads=cores)
-
-    def direct_call() -> tuple[float, float, list, object]:
-        start = time.perf_counter()
-        components = [campaign.scenario_for(i).build() for i in range(args.runs)]
-        build_s = time.perf_counter() - start
-        _, timings = simulate_batch(components, sim.dt, sim.horizon, threads=cores)
-        return time.perf_counter() - start, build_s, components, timings
-
-    direct_before, build_s, components, timings = direct_call()
-    run_steps = args.runs * n_steps
-    batch_us = timings.wall_s * cores / run_steps * 1e6
-    print(
-        f"batch kernel           {batch_us:8.3f} us per run-step per core "
-        f"({timings.wall_s:.1f} s on {cores} threads, building the runs {build_s:.1f} s)"
-    )
-    subset = components[: max(1, min(len(components), 4 * cores))]
-    _, serial = simulate_batch(subset, sim.dt, sim.horizon, threads=1)
-    serial_us = serial.wall_s / (len(subset) * n_steps) * 1e6
-    print(f"batch kernel, 1 thread {serial_us:8.3f} us per run-step ({len(subset)} runs)")
-
-    # 3. Compile cost of the batch kernel in a fresh process.
+    # 2. Compile cost of the batch kernel in a fresh process (first, so that the direct calls
+    # below come right before and right after the campaign).
     with tempfile.TemporaryDirectory() as cache:
         cold = compile_cost(cache)
     warm = compile_cost(None)
@@ -129,6 +109,30 @@ def main() -> None:
         f"kernel ready           {cold['compile_s']:8.2f} s cold (empty numba cache), "
         f"{warm['compile_s']:.3f} s warm (loaded from the cache); import "
         f"{warm['import_s']:.2f} s"
+    )
+
+    # 3. The batch kernel, one thread, on a few runs; then directly on every run: build them
+    # all, one call, threads on every core.
+    subset = [campaign.scenario_for(i).build() for i in range(min(args.runs, 4 * cores))]
+    simulate_batch(subset[:1], sim.dt, 10 * sim.dt, threads=1)
+    _, serial = simulate_batch(subset, sim.dt, sim.horizon, threads=1)
+    serial_us = serial.wall_s / (len(subset) * n_steps) * 1e6
+    print(f"batch kernel, 1 thread {serial_us:8.3f} us per run-step ({len(subset)} runs)")
+    simulate_batch(subset[:1], sim.dt, 10 * sim.dt, threads=cores)
+
+    def direct_call() -> tuple[float, float, object]:
+        start = time.perf_counter()
+        components = [campaign.scenario_for(i).build() for i in range(args.runs)]
+        build_s = time.perf_counter() - start
+        _, timings = simulate_batch(components, sim.dt, sim.horizon, threads=cores)
+        return time.perf_counter() - start, build_s, timings
+
+    direct_before, build_s, timings = direct_call()
+    run_steps = args.runs * n_steps
+    batch_us = timings.wall_s * cores / run_steps * 1e6
+    print(
+        f"batch kernel           {batch_us:8.3f} us per run-step per core "
+        f"({timings.wall_s:.1f} s on {cores} threads, building the runs {build_s:.1f} s)"
     )
 
     # 4. The campaign command, end to end.

@@ -116,45 +116,54 @@ def test_interpreted_batch_matches_interpreted_simulate():
 
 
 def _longest_stall_during(call) -> tuple[float, float]:
-    """(longest pause of this thread's loop, duration of ``call``) with ``call`` in a thread."""
+    """(longest pause of this thread's loop, duration of ``call``) with ``call`` in a thread.
+
+    The other thread starts ``call`` only once this one is looping.
+    """
     import threading
     import time
 
-    done = threading.Event()
+    looping, done = threading.Event(), threading.Event()
     took = []
 
     def target():
-        start = time.perf_counter()
-        call()
-        took.append(time.perf_counter() - start)
-        done.set()
+        try:
+            looping.wait(10)
+            start = time.perf_counter()
+            call()
+            took.append(time.perf_counter() - start)
+        finally:
+            done.set()
 
-    worker = threading.Thread(target=target)
+    worker = threading.Thread(target=target, daemon=True)
     worker.start()
     longest, last = 0.0, time.perf_counter()
-    while not done.is_set():
+    deadline = last + 120
+    while not done.is_set() and last < deadline:
+        looping.set()
         now = time.perf_counter()
         longest, last = max(longest, now - last), now
-    worker.join()
+    worker.join(10)
+    assert took, "the call failed or did not end"
     return longest, took[0]
 
 
-@pytest.mark.parametrize("threads", [1, 2])
-def test_the_compiled_calls_release_the_gil(components, threads):
-    # A kernel holding the GIL would stop this thread for the whole compiled call, most of the
-    # call's duration; without it this thread only waits for the operating system's
-    # scheduler, milliseconds.
+def test_the_compiled_calls_release_the_gil(components):
+    # A compiled call holding the GIL stops this thread for all of it; without the GIL this
+    # thread only waits for the operating system's scheduler, milliseconds. The serial batch
+    # kernel (a Dask worker's) and the single-run driver in one call (simulate makes fifty,
+    # for its progress callback); numba's threaded kernel gives up the GIL in its parallel
+    # region whatever the flag, so it would prove nothing here.
     from eltrack.sim.simulate import run_loop
 
     plant, reference, controller = components[0]
     loop = build_closed_loop(plant, reference, controller)
-    simulate_batch([components[0]], DT, 0.01, threads=threads)
+    simulate_batch([components[0]], DT, 0.01, threads=1)
     run_loop(loop, plant, reference, controller, DT, 10)
     stall, took = _longest_stall_during(
-        lambda: simulate_batch(components[:2] * 2, DT, 200.0, threads=threads)
+        lambda: simulate_batch(components[:2] * 2, DT, 200.0, threads=1)
     )
     assert stall < 0.3 * took, (stall, took)
-    # The single-run driver in one call (simulate makes fifty, for its progress callback).
     stall, took = _longest_stall_during(
         lambda: run_loop(loop, plant, reference, controller, DT, 400_000, 1000, chunks=1)
     )

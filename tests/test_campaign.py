@@ -203,6 +203,32 @@ def test_bad_toml_and_bad_command_line_exit_2(tmp_path):
     assert result.exit_code == 2 and "varies this key" in result.output
 
 
+def test_no_fork_server_means_spawned_workers_not_an_error(tmp_path, monkeypatch):
+    import multiprocessing.forkserver
+
+    from eltrack.forkserver import start_forkserver
+
+    def refuse():
+        raise OSError("AF_UNIX path too long")
+
+    monkeypatch.setattr(multiprocessing.forkserver, "ensure_running", refuse)
+    assert start_forkserver() is False
+    # From the command, in a temporary folder too deep for a Unix socket's path: bad input
+    # still gets its one line and exit status 2.
+    deep = tmp_path / ("d" * 120)
+    deep.mkdir()
+    env = {**os.environ, "TMPDIR": str(deep)}
+    out = subprocess.run(
+        [*ELTRACK, "campaign", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
+    assert out.returncode == 2, out.stderr
+    assert "file not found" in out.stderr and "Traceback" not in out.stderr
+
+
 # --- running on Dask --------------------------------------------------------------------
 
 
@@ -295,6 +321,13 @@ def test_a_process_replays_the_worst_run_once_for_its_tasks(tmp_path, monkeypatc
     other = campaign.scenario_for(0).model_dump(mode="python")
     campaign_module.replay_and_write(other, str(tmp_path / "other"), 0, ("fig7_weight_norm",))
     assert len(replays) == 2
+    # Forgotten, it is replayed again; by default everything is written.
+    campaign_module.forget_replay()
+    campaign_module.replay_and_write(other, str(tmp_path / "all"), 0)
+    assert len(replays) == 3
+    assert {p.name for p in (tmp_path / "all").iterdir()} >= {
+        f"{name}.{fmt}" for name in PAPER_FIGURES for fmt in ("png", "svg")
+    } | {"results.nc", "metrics.json"}
 
 
 def test_a_diverging_run_is_a_row_and_the_campaign_goes_on(tmp_path, client):

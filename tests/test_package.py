@@ -37,6 +37,21 @@ def test_every_public_name_is_listed_three_times_alike_and_resolves():
     assert set(eltrack.__all__) <= set(dir(eltrack))
 
 
+def test_a_submodule_is_an_attribute_after_a_plain_import():
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import eltrack; print(sorted(eltrack.campaign.LOCAL_CLUSTER_CONFIG)[0]); "
+            "print(hasattr(eltrack, 'no_such_module'))",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert out.stdout.split() == ["distributed.admin.system-monitor.interval", "False"]
+
+
 def test_an_unknown_name_is_an_attribute_error():
     try:
         eltrack.no_such_name  # noqa: B018

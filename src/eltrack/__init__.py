@@ -103,13 +103,20 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    try:
+    if name in _EXPORTS:
         module, attribute = _EXPORTS[name]
-    except KeyError:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module, __name__), attribute)
-    globals()[name] = value
-    return value
+        value = getattr(importlib.import_module(module, __name__), attribute)
+        globals()[name] = value
+        return value
+    if not name.startswith("__"):
+        # A submodule used as an attribute after a plain ``import eltrack``
+        # (``eltrack.campaign.LOCAL_CLUSTER_CONFIG``), as when the package imported them all.
+        try:
+            return importlib.import_module(f".{name}", __name__)
+        except ModuleNotFoundError as exc:
+            if exc.name != f"{__name__}.{name}":
+                raise
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:

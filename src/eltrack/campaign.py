@@ -37,7 +37,7 @@ import xarray as xr
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .atomic import atomic_path
-from .forkserver import start_forkserver, worker_start_method
+from .forkserver import start_forkserver
 from .metrics import METRIC_NAMES, run_metrics
 from .result import make_dataset, status_text
 from .scenario import Scenario, ScenarioError, load_scenario
@@ -690,16 +690,17 @@ def replay_and_write(
     scenario: dict[str, Any],
     folder: str,
     run: int,
-    figures: Sequence[str] = (),
-    data: bool = False,
+    figures: Sequence[str] | None = None,
+    data: bool = True,
 ) -> dict[str, Any]:
-    """Replay one run and write part of it with :func:`eltrack.report.write_run`.
+    """Replay one run and write it, or part of it, with :func:`eltrack.report.write_run`.
 
-    One task per file group: ``data=True`` writes ``results.nc`` and ``metrics.json``, and
-    ``figures`` names the figures to draw (:data:`eltrack.plots.PAPER_FIGURES`). A process
-    replays the run once (a fraction of a second, less than sending its full series between
-    processes would take) and keeps it for its next task on the same run, so the tasks can
-    spread over the workers as they come free. Returns the run's metrics.
+    By default everything; a task that writes one share names its ``figures``
+    (:data:`eltrack.plots.PAPER_FIGURES`; an empty list for none) and whether it writes the
+    ``data`` files (``results.nc``, ``metrics.json``). A process replays the run once (a
+    fraction of a second, less than sending its full series between processes would take)
+    and keeps it for its next task on the same run, until :func:`forget_replay`. Returns the
+    run's metrics.
     """
     from .report import write_run
 
@@ -710,7 +711,13 @@ def replay_and_write(
             _LAST_REPLAY.append((key, replay_run(scenario)))
         ds = _LAST_REPLAY[0][1]
         ds.attrs["campaign_run"] = run
-        return write_run(ds, folder, figures=list(figures), data=data)
+        return write_run(ds, folder, figures=True if figures is None else list(figures), data=data)
+
+
+def forget_replay() -> None:
+    """Drop the replay :func:`replay_and_write` keeps (its full series: tens of megabytes)."""
+    with _REPLAYING:
+        _LAST_REPLAY.clear()
 
 
 # --- the client side ------------------------------------------------------------------------
@@ -962,7 +969,7 @@ class CampaignRun:
     workers : int
         Worker threads of the cluster.
     chunk_size : int
-        Runs per chunk in this session.
+        Largest number of runs per chunk in this session (the last chunks are smaller).
     """
 
     dataset: xr.Dataset
@@ -1033,7 +1040,7 @@ def run_campaign(
     client : distributed.Client, optional
         An existing client to use (neither closed nor restarted here).
     chunk_size : int, optional
-        Runs per chunk (default: the spec's, else :func:`default_chunk_size`).
+        Largest number of runs per chunk (default: the spec's, else :func:`default_chunk_size`).
     threads : int, optional
         Numba threads per chunk (default: cores / workers on the local cluster, else 1).
     progress : callable, optional
@@ -1050,9 +1057,8 @@ def run_campaign(
     import dask
     from distributed import Client, LocalCluster, as_completed
 
-    start_method = worker_start_method()
-    if client is None and scheduler is None:
-        start_forkserver()
+    local = client is None and scheduler is None
+    start_method = "forkserver" if local and start_forkserver() else "spawn"
     folder = Path(out) if out is not None else None
     done: set[int] = set()
     parts: list[xr.Dataset] = []

@@ -9,6 +9,7 @@ spec's ``output.worst_metric``.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 from pathlib import Path
@@ -312,7 +313,7 @@ def write_report(
     one). If a replay task fails, its error is raised here and ``worst_run/`` may hold only the
     other tasks' files; running the command again rewrites them.
     """
-    from .campaign import replay_and_write, replay_run
+    from .campaign import forget_replay, replay_and_write, replay_run
     from .report import write_run
 
     folder = Path(folder)
@@ -324,12 +325,22 @@ def write_report(
         if shared_folder:
             # One task for the data files, then one per figure: the figures are most of the
             # replay's time, and the scheduler hands them to the workers as they come free.
-            # Each worker replays the run once, for its first task (eltrack.campaign).
+            # Two workers at most, as each replays the run once, for its first task.
             target = str(folder / "worst_run")
-            groups = [((), True)] + [((name,), False) for name in PAPER_FIGURES]
+            pool = list(client.nthreads())[:2]
             writers = [
-                client.submit(replay_and_write, scenario, target, worst, names, data, pure=False)
-                for names, data in groups
+                client.submit(
+                    replay_and_write,
+                    scenario,
+                    target,
+                    worst,
+                    names,
+                    data,
+                    pure=False,
+                    workers=pool,
+                    allow_other_workers=True,
+                )
+                for names, data in [((), True), *(((name,), False) for name in PAPER_FIGURES)]
             ]
         else:
             future = client.submit(replay_run, scenario, pure=False)
@@ -343,8 +354,15 @@ def write_report(
     if worst is None:
         return {}
     if writers:
-        # Every task is awaited; the first wrote metrics.json.
-        return [fut.result() for fut in writers][0]
+        # Every task is awaited (the first wrote metrics.json), then the workers let go of
+        # the replay.
+        try:
+            return [fut.result() for fut in writers][0]
+        finally:
+            # Best effort, and never in place of a task's own error: a worker that is gone
+            # holds nothing.
+            with contextlib.suppress(Exception):
+                client.run(forget_replay)
     replay = future.result() if future is not None else replay_run(scenario)
     replay.attrs["campaign_run"] = worst
     return write_run(replay, folder / "worst_run")

@@ -14,8 +14,8 @@ from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeRe
 from rich.table import Table
 
 # The simulation's modules (numba, xarray) are imported by the commands that use them: the
-# command line starts in a tenth of a second, and ``campaign`` starts its workers' fork server
-# before importing them (docs/performance.md).
+# command line starts in 0.2 s, and ``campaign`` starts its workers' fork server before
+# importing them (docs/design.md).
 if TYPE_CHECKING:
     from .scenario import Scenario
 
@@ -39,12 +39,18 @@ SetOption = Annotated[
 EXIT_STOPPED = 1
 
 
+# Set by main(): the process is the command's own, not a program that calls app() itself.
+_OWN_PROCESS = False
+
+
 def _imported() -> None:
-    # Called by a command once it has imported what it uses: the modules' objects (a few
-    # hundred thousand, numba's, xarray's and matplotlib's) live until the process ends, so
-    # they are left out of the garbage collector's sweeps, each of which walked them all
-    # (0.1 s apiece, several per command).
-    gc.freeze()
+    # Called by a command once it has imported what it uses. In the command's own process
+    # the modules' objects (a few hundred thousand: numba's, xarray's, pydantic's) live until
+    # it ends, so they are left out of the garbage collector's sweeps, each of which walked
+    # them all (0.1 s apiece, several per command). A program calling app() keeps its own
+    # collector as it is.
+    if _OWN_PROCESS:
+        gc.freeze()
 
 
 def _fail(message: str) -> typer.Exit:
@@ -171,7 +177,9 @@ def campaign(
     scheduler: Annotated[
         str | None, typer.Option(help="Address of a running Dask scheduler (tcp://host:8786).")
     ] = None,
-    chunk_size: Annotated[int | None, typer.Option(min=1, help="Runs per chunk.")] = None,
+    chunk_size: Annotated[
+        int | None, typer.Option(min=1, help="Largest number of runs per chunk.")
+    ] = None,
     threads: Annotated[
         int | None,
         typer.Option(min=1, help="Numba threads per chunk (default: cores / local workers)."),
@@ -287,6 +295,8 @@ def sweep(
 
 def main() -> None:
     """Entry point of the ``eltrack`` command."""
+    global _OWN_PROCESS
+    _OWN_PROCESS = True
     try:
         app()
     finally:

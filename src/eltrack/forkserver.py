@@ -11,36 +11,53 @@ command can start the server before its own imports and the two run side by side
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.forkserver
+import os
 import sys
 
-__all__ = ["PRELOAD", "start_forkserver", "worker_start_method"]
+__all__ = ["PRELOAD", "SERVER_ENVIRONMENT", "start_forkserver"]
 
 # The workers' starting point: imports, numba set up, objects frozen (see the module).
 PRELOAD = ["eltrack.worker_image"]
 
-
-def worker_start_method() -> str:
-    """``"forkserver"`` on Linux, else ``"spawn"`` (distributed's default)."""
-    if sys.platform.startswith("linux") and "forkserver" in multiprocessing.get_all_start_methods():
-        return "forkserver"
-    return "spawn"
+# distributed's nanny sets these before it spawns a worker (its default
+# ``distributed.nanny.pre-spawn-environ``): read when the libraries load, so a forked worker
+# has them only if the server had them when it imported. A value already in the environment
+# is kept.
+SERVER_ENVIRONMENT = {
+    "MALLOC_TRIM_THRESHOLD_": "65536",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+}
 
 
 def start_forkserver() -> bool:
     """Start multiprocessing's fork server with :data:`PRELOAD` imported, where there is one.
 
-    Returns whether the workers should be started with it. Nothing is awaited: the server
-    imports in its own process while the caller goes on, and the first fork waits for it.
-    A server that is already running is kept as it is. The server has no threads, so forking
-    it is safe; it lives as long as this process, and the workers forked from it see the
-    environment variables of the moment it started.
+    Returns whether the workers should be forked from it: False off Linux, and when the
+    server cannot start (a socket path too long for the temporary folder, say), in which case
+    the workers are spawned as distributed does by default. Nothing is awaited: the server
+    imports in its own process while the caller goes on, and the first fork waits for it. A
+    server that is already running is kept as it is. It lives as long as this process, and
+    the workers forked from it see the environment variables of the moment it started, with
+    :data:`SERVER_ENVIRONMENT` added.
     """
-    if worker_start_method() != "forkserver":
+    if not sys.platform.startswith("linux"):
         return False
-    import multiprocessing.forkserver
-
+    if "forkserver" not in multiprocessing.get_all_start_methods():  # pragma: no cover
+        return False
     # Set before distributed first asks for the context: its own list (distributed and its
     # dependencies) replaces an earlier one, but a running server keeps what it started with.
     multiprocessing.get_context("forkserver").set_forkserver_preload(PRELOAD)
-    multiprocessing.forkserver.ensure_running()
+    added = {k: v for k, v in SERVER_ENVIRONMENT.items() if k not in os.environ}
+    # The server inherits this process's environment when it starts, here and only here.
+    os.environ.update(added)
+    try:
+        multiprocessing.forkserver.ensure_running()
+    except OSError:
+        return False
+    finally:
+        for key in added:
+            del os.environ[key]
     return True

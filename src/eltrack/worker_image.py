@@ -9,17 +9,24 @@ target; and leave the result out of the garbage collector's sweeps. Nothing else
 
 from __future__ import annotations
 
-import gc
+import signal
 
-import distributed  # noqa: F401
-import matplotlib.backends.backend_agg  # noqa: F401
-import matplotlib.backends.backend_svg  # noqa: F401
-import matplotlib.figure  # noqa: F401
-import numpy as np
+# First: a Ctrl-C meant for the command reaches this process too while it imports (the fork
+# server ignores SIGINT only once its preload is done), and would print a traceback of an
+# import the command no longer needs. The workers get the default handler back below.
+signal.signal(signal.SIGINT, signal.SIG_IGN)
 
-import eltrack.campaign  # noqa: F401
-import eltrack.sim.batch  # noqa: F401
-from eltrack.linalg import norm2
+import gc  # noqa: E402
+
+import distributed  # noqa: E402, F401
+import matplotlib.backends.backend_agg  # noqa: E402, F401
+import matplotlib.backends.backend_svg  # noqa: E402, F401
+import matplotlib.figure  # noqa: E402, F401
+import numpy as np  # noqa: E402
+
+import eltrack.campaign  # noqa: E402, F401
+import eltrack.sim.batch  # noqa: E402, F401
+from eltrack.linalg import norm2  # noqa: E402
 
 # numba sets up its CPU target (its registries, numpy's BLAS bindings through scipy) at the
 # first compiled call in a process, whatever the function: 0.3 s that each worker's first
@@ -30,3 +37,5 @@ norm2(np.zeros(1))
 # collection the worker makes, its last one at exit included (Python's documentation
 # recommends this before forking, and it keeps the pages shared with the server).
 gc.freeze()
+
+signal.signal(signal.SIGINT, signal.default_int_handler)
