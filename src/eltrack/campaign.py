@@ -986,13 +986,15 @@ class CampaignRun:
 # Settings of the embedded cluster. A chunk is seconds of one compiled call, so distributed's
 # defaults for many short Python tasks only cost here: its statistical profiler samples each
 # worker's thread 100 times a second, work stealing rebalances every second, the event loops
-# check their own latency every 20 ms and the system monitor runs every 500 ms. Idle, a
-# two-worker cluster took 11 % of a core with the defaults and 4 % with these
-# (docs/performance.md).
+# check their own latency every 20 ms, the system monitor runs every 500 ms and the nannies
+# and workers read the workers' memory every 100 ms (for a limit a chunk's few megabytes never
+# near). Idle, a two-worker cluster took 11 % of a core with the defaults, 3.9 % without the
+# first four and 1.7 % with the memory read once a second (docs/performance.md).
 LOCAL_CLUSTER_CONFIG = {
     "distributed.worker.profile.enabled": False,
     "distributed.scheduler.work-stealing": False,
     "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
     "distributed.admin.tick.interval": "1s",
 }
 
