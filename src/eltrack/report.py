@@ -35,10 +35,8 @@ def write_run(
     if data:
         save_dataset(ds, out / "results.nc")
         write_json(metrics, out / "metrics.json")
-    if figures is True:
-        save_paper_figures(ds, out)
-    elif figures:
-        save_paper_figures(ds, out, figures)
+    if figures:
+        save_paper_figures(ds, out, None if figures is True else figures)
     return metrics
 
 
