@@ -76,6 +76,33 @@ def test_decimated_series_equal_the_single_run_record(components, one_by_one):
         np.testing.assert_array_equal(batch_ds["time"].values, ds["time"].values)
 
 
+# Ĉ2 adapting far too fast: the loop gain reaches 1 at t = 0.132 s, in an RK4 stage, between
+# two recorded samples.
+STOPS_MID_RUN = {"controller.Gamma_C2": 10.0}
+
+
+@pytest.mark.parametrize("stopping", [0, 1])
+def test_a_run_that_stops_between_records_and_its_neighbours_match_single_runs(stopping):
+    """A stop inside an RK4 stage, off the record grid, beside runs that finish: each run of
+    the batch equals its own single run (records, the kept last sample, fault value)."""
+    overrides = [{"controller.rbf.seed": 5}, {"plant.mass_factor": 0.9}]
+    overrides.insert(stopping, STOPS_MID_RUN)
+    comps = _runs(overrides)
+    runs, _ = simulate_batch(comps, DT, HORIZON, record_every=50, threads=1)
+    assert runs[stopping].status == LOOP_GAIN
+    assert 0.1 < runs[stopping].stop_time < 0.2
+    assert [r.status for i, r in enumerate(runs) if i != stopping] == [OK, OK]
+    for res, c in zip(runs, comps, strict=True):
+        ds = simulate(*c, dt=DT, horizon=HORIZON, record_every=50)
+        _same_metrics(run_metrics(res), compute_metrics(ds))
+        assert res.stop_time == ds.attrs["stop_time"]
+        assert res.fault_value == ds.attrs["fault_value"]
+        batch_ds = make_dataset(res.raw(), *c, build_closed_loop(*c).layout)
+        np.testing.assert_array_equal(batch_ds["time"].values, ds["time"].values)
+        for name in ("p", "tau_actuator", "C2_hat", "lambda_tau"):
+            np.testing.assert_array_equal(batch_ds[name].values, ds[name].values, err_msg=name)
+
+
 def test_runs_with_other_shapes_form_their_own_group(components):
     small = _runs([{"controller.rbf.nodes": 7, "controller.rbf.seed": 3}])[0]
     mixed = [components[0], small, components[1]]
