@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import xarray as xr
 from scipy import stats
 from typer.testing import CliRunner
 
@@ -293,41 +294,24 @@ def test_results_do_not_depend_on_workers_or_chunks(tmp_path, client):
     assert expected | {"results.nc", "metrics.json"} <= written
 
 
-def test_a_process_replays_the_worst_run_once_for_its_tasks(tmp_path, monkeypatch):
-    import eltrack.campaign as campaign_module
-
+def test_the_report_replays_the_worst_run_once_for_all_its_files(tmp_path, client):
     campaign = load_campaign(_spec(tmp_path, runs=2))
-    scenario = campaign.scenario_for(1).model_dump(mode="python")
-    replays = []
-    real = campaign_module.replay_run
-
-    def counted(sc):
-        replays.append(sc)
-        return real(sc)
-
-    monkeypatch.setattr(campaign_module, "replay_run", counted)
-    monkeypatch.setattr(campaign_module, "_LAST_REPLAY", [])
-    folder = tmp_path / "worst"
-    data = campaign_module.replay_and_write(scenario, str(folder), 1, (), True)
-    figure = campaign_module.replay_and_write(scenario, str(folder), 1, ("fig6_lambda",))
-    assert len(replays) == 1 and data == figure
-    assert {p.name for p in folder.iterdir()} == {
-        "results.nc",
-        "metrics.json",
-        "fig6_lambda.png",
-        "fig6_lambda.svg",
-    }
-    # Another run is replayed afresh.
-    other = campaign.scenario_for(0).model_dump(mode="python")
-    campaign_module.replay_and_write(other, str(tmp_path / "other"), 0, ("fig7_weight_norm",))
-    assert len(replays) == 2
-    # Forgotten, it is replayed again; by default everything is written.
-    campaign_module.forget_replay()
-    campaign_module.replay_and_write(other, str(tmp_path / "all"), 0)
-    assert len(replays) == 3
-    assert {p.name for p in (tmp_path / "all").iterdir()} >= {
+    with distributed.get_task_stream(client) as stream:
+        run_campaign(campaign, tmp_path / "out", client=client)
+    names = [task["key"].split("-")[0] for task in stream.data]
+    # One replay; the data files beside it, one thinning, one task per figure.
+    assert names.count("replay_run") == 1
+    assert names.count("write_run") == 1 and names.count("thin") == 1
+    assert names.count("write_replay_figure") == len(PAPER_FIGURES)
+    worst = tmp_path / "out" / "worst_run"
+    assert {p.name for p in worst.iterdir()} == {"results.nc", "metrics.json"} | {
         f"{name}.{fmt}" for name in PAPER_FIGURES for fmt in ("png", "svg")
-    } | {"results.nc", "metrics.json"}
+    }
+    # The data file holds every sample of the replayed run.
+    sim = campaign.scenario.simulation
+    with xr.open_dataset(worst / "results.nc") as ds:
+        assert ds.sizes["time"] == round(sim.horizon / sim.dt) + 1
+        assert ds.attrs["campaign_run"] in (0, 1)
 
 
 def test_a_diverging_run_is_a_row_and_the_campaign_goes_on(tmp_path, client):

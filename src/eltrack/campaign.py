@@ -672,52 +672,34 @@ def run_chunk(task: ChunkTask) -> xr.Dataset:
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
-def replay_run(scenario: dict[str, Any]) -> xr.Dataset:
-    """Simulate one run with its full series (the scenario's own ``record_every``)."""
+def replay_run(scenario: dict[str, Any], run: int | None = None) -> xr.Dataset:
+    """Simulate one run with its full series (the scenario's own ``record_every``).
+
+    ``run``, the run's index in its campaign, goes to the result's ``campaign_run``
+    attribute.
+    """
     from .experiment import run_scenario
 
-    return run_scenario(Scenario.model_validate(scenario))
+    ds = run_scenario(Scenario.model_validate(scenario))
+    if run is not None:
+        ds.attrs["campaign_run"] = run
+    return ds
 
 
-# The process's last replay, (scenario as JSON, result): kept for its next task on the same
-# run. Guarded by the lock, as matplotlib does not draw from two threads of a process at once
-# (a worker with many threads).
-_LAST_REPLAY: list[tuple[str, xr.Dataset]] = []
-_REPLAYING = threading.Lock()
+# matplotlib does not draw from two threads of a process at once (a worker with many threads).
+_DRAWING = threading.Lock()
 
 
-def replay_and_write(
-    scenario: dict[str, Any],
-    folder: str,
-    run: int,
-    figures: Sequence[str] | None = None,
-    data: bool = True,
-) -> dict[str, Any]:
-    """Replay one run and write it, or part of it, with :func:`eltrack.report.write_run`.
+def write_replay_figure(ds: xr.Dataset, folder: str, name: str) -> None:
+    """Draw one of :data:`eltrack.plots.PAPER_FIGURES` of a replayed run into ``folder``.
 
-    By default everything; a task that writes one share names its ``figures``
-    (:data:`eltrack.plots.PAPER_FIGURES`; an empty list for none) and whether it writes the
-    ``data`` files (``results.nc``, ``metrics.json``). A process replays the run once (a
-    fraction of a second, less than sending its full series between processes would take)
-    and keeps it for its next task on the same run, until :func:`forget_replay`. Returns the
-    run's metrics.
+    ``ds`` may be the run thinned for figures (:func:`eltrack.plots.thin`): a figure task
+    then receives a tenth of the full series.
     """
     from .report import write_run
 
-    key = json.dumps(scenario, sort_keys=True, default=repr)
-    with _REPLAYING:
-        if not _LAST_REPLAY or _LAST_REPLAY[0][0] != key:
-            _LAST_REPLAY.clear()
-            _LAST_REPLAY.append((key, replay_run(scenario)))
-        ds = _LAST_REPLAY[0][1]
-        ds.attrs["campaign_run"] = run
-        return write_run(ds, folder, figures=True if figures is None else list(figures), data=data)
-
-
-def forget_replay() -> None:
-    """Drop the replay :func:`replay_and_write` keeps (its full series: tens of megabytes)."""
-    with _REPLAYING:
-        _LAST_REPLAY.clear()
+    with _DRAWING:
+        write_run(ds, folder, figures=[name], data=False)
 
 
 # --- the client side ------------------------------------------------------------------------
@@ -1070,6 +1052,15 @@ def run_campaign(
             done.update(range(first, last + 1))
     pending = [i for i in range(campaign.runs) if i not in done]
     skipped = campaign.runs - len(pending)
+    # The report's own figures are drawn here, at the end. The first figure of a process
+    # pays for matplotlib's import, font cache and fonts (0.4 s): paid now instead, in a
+    # thread, while this process would only wait for the workers to start.
+    warm_up = None
+    if folder is not None and report:
+        from .campaign_report import warm_up_figures
+
+        warm_up = threading.Thread(target=warm_up_figures, name="eltrack-warm-up", daemon=True)
+        warm_up.start()
 
     cluster = None
     own_client = client is None
@@ -1192,6 +1183,7 @@ def run_campaign(
 
                 if progress:
                     progress(campaign.runs, campaign.runs, "replaying the worst run")
+                warm_up.join()
                 write_report(ds, campaign, folder, result, client, _sees_folder(client, cluster))
         return result
     finally:
@@ -1201,3 +1193,5 @@ def run_campaign(
             client.close(timeout=10)
         if cluster is not None:
             cluster.close(timeout=20)
+        if warm_up is not None:
+            warm_up.join()

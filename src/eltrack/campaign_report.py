@@ -9,8 +9,8 @@ spec's ``output.worst_metric``.
 
 from __future__ import annotations
 
-import contextlib
 import csv
+import io
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -295,6 +295,22 @@ def plot_sensitivity(ds: xr.Dataset, metric: str = "rms_z1") -> tuple[Figure, np
     return fig, axes
 
 
+def warm_up_figures() -> None:
+    """Draw a small figure with text to memory, as PNG and SVG, and forget it.
+
+    What a process's first figure pays for once (matplotlib's import, its font cache, the
+    fonts) is then paid: :func:`eltrack.campaign.run_campaign` calls this in a thread while
+    its workers start, so that the report does not pay it.
+    """
+    fig, ax = subplots(figsize=(2.0, 2.0))
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="a")
+    ax.set_title("a")
+    ax.set_xlabel("a")
+    ax.legend(loc="upper right")
+    for fmt in ("png", "svg"):
+        fig.savefig(io.BytesIO(), format=fmt)
+
+
 def write_report(
     ds: xr.Dataset,
     campaign: Campaign,
@@ -306,44 +322,37 @@ def write_report(
     """Write runs.csv, the summaries, the figures, and the worst run replayed in full.
 
     The replay goes to ``folder/worst_run/`` through :func:`eltrack.report.write_run`. With a
-    ``client`` it runs on Dask workers, while this process draws the campaign's figures;
-    workers that see ``folder`` (``shared_folder``: the local cluster) also write the replay's
-    files themselves, one task for the data files and one per figure, else one sends the run
-    back. Without a client it runs here. Returns the replayed run's metrics (empty without
-    one). If a replay task fails, its error is raised here and ``worst_run/`` may hold only the
-    other tasks' files; running the command again rewrites them.
+    ``client`` it runs on Dask workers, while this process draws the campaign's figures.
+    Workers that see ``folder`` (``shared_folder``: the local cluster) write the replay's
+    files themselves: the run is replayed once, and stays on its worker, which writes the data
+    files; its figures are one task each, drawn from a thinned copy, on whichever worker is
+    free. Otherwise one worker sends the run back. Without a client it runs here. Returns the
+    replayed run's metrics (empty without one). If a replay task fails, its error is raised
+    here and ``worst_run/`` may hold only the other tasks' files; running the command again
+    rewrites them.
     """
-    from .campaign import forget_replay, replay_and_write, replay_run
+    from .campaign import replay_run, write_replay_figure
+    from .plots import thin
     from .report import write_run
 
     folder = Path(folder)
     worst = worst_run(ds, campaign.spec.output.worst_metric)
     scenario = None if worst is None else campaign.scenario_for(worst).model_dump(mode="python")
-    writers = []  # the replay's files, when workers write them themselves
+    data = None  # the replay's data files and metrics, when workers write them themselves
+    figures = []  # its figures, likewise
     future = None  # the replayed run, when a worker sends it back
     if worst is not None and client is not None:
+        future = client.submit(replay_run, scenario, worst, pure=False)
         if shared_folder:
-            # One task for the data files, then one per figure: the figures are most of the
-            # replay's time, and the scheduler hands them to the workers as they come free.
-            # Two workers at most, as each replays the run once, for its first task.
+            # The full series (tens of megabytes) never leaves its worker; a figure task
+            # elsewhere receives the thinned copy, which is what the figures plot anyway.
             target = str(folder / "worst_run")
-            pool = list(client.nthreads())[:2]
-            writers = [
-                client.submit(
-                    replay_and_write,
-                    scenario,
-                    target,
-                    worst,
-                    names,
-                    data,
-                    pure=False,
-                    workers=pool,
-                    allow_other_workers=True,
-                )
-                for names, data in [((), True), *(((name,), False) for name in PAPER_FIGURES)]
+            data = client.submit(write_run, future, target, (), True, pure=False)
+            thinned = client.submit(thin, future, pure=False)
+            figures = [
+                client.submit(write_replay_figure, thinned, target, name, pure=False)
+                for name in PAPER_FIGURES
             ]
-        else:
-            future = client.submit(replay_run, scenario, pure=False)
     write_runs_csv(ds, folder / "runs.csv")
     write_summary(ds, folder, campaign, session, worst)
     if ds.sizes["run"] and (ds["status_code"].values == OK).any():
@@ -353,16 +362,10 @@ def write_report(
         save_figure(fig, folder, "sensitivity")
     if worst is None:
         return {}
-    if writers:
-        # Every task is awaited (the first wrote metrics.json), then the workers let go of
-        # the replay.
-        try:
-            return [fut.result() for fut in writers][0]
-        finally:
-            # Best effort, and never in place of a task's own error: a worker that is gone
-            # holds nothing.
-            with contextlib.suppress(Exception):
-                client.run(forget_replay)
-    replay = future.result() if future is not None else replay_run(scenario)
-    replay.attrs["campaign_run"] = worst
+    if data is not None:
+        # Every task is awaited; the data task's result is the run's metrics.
+        for fut in figures:
+            fut.result()
+        return data.result()
+    replay = future.result() if future is not None else replay_run(scenario, worst)
     return write_run(replay, folder / "worst_run")

@@ -27,12 +27,15 @@ def write_run(
     Everything computed is written even when the run stopped early; the metrics say so in
     ``status``. ``figures`` is all of them, none, or the names of some
     (:data:`eltrack.plots.PAPER_FIGURES`); ``data=False`` leaves out the two files, for a
-    process that draws a share of the figures while another writes them. Returns the metrics.
+    process that draws a share of the figures while another writes them. Returns the metrics
+    (empty without ``data``: they are computed from the full series, which a process drawing
+    figures may not have).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    metrics = compute_metrics(ds)
+    metrics: dict[str, Any] = {}
     if data:
+        metrics = compute_metrics(ds)
         save_dataset(ds, out / "results.nc")
         write_json(metrics, out / "metrics.json")
     if figures:
