@@ -271,8 +271,9 @@ def test_results_do_not_depend_on_workers_or_chunks(tmp_path, client):
     assert (two["status_code"].values == OK).all()
     # What the folder holds is what the call returned, and each run is the run simulate gives.
     reread = open_campaign(tmp_path / "two")
-    for name in (*METRIC_NAMES, "tau_actuator"):
-        np.testing.assert_array_equal(reread[name].values, two[name].values, err_msg=name)
+    xr.testing.assert_identical(reread, two)
+    # And without a folder, the same Dataset.
+    xr.testing.assert_identical(one, two)
     ds = run_scenario(campaign.scenario_for(6).with_overrides({"simulation.record_every": 250}))
     metrics = compute_metrics(ds)
     assert two["rms_z1"].values[6] == metrics["rms_z1"]

@@ -827,7 +827,8 @@ def _with_parameters(ds: xr.Dataset, campaign: Campaign) -> xr.Dataset:
 # the client would take from the workers' cores on a small machine.
 
 
-def _save_chunk(ds: xr.Dataset, path: Path) -> None:
+def _chunk_record(ds: xr.Dataset) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """A chunk Dataset as a chunk file holds it: plain arrays, and a JSON-ready layout."""
     arrays: dict[str, np.ndarray] = {}
     layout: dict[str, Any] = {"attrs": dict(ds.attrs), "coords": {}, "data_vars": {}}
     for kind, variables in (("coords", ds.coords), ("data_vars", ds.data_vars)):
@@ -838,22 +839,48 @@ def _save_chunk(ds: xr.Dataset, path: Path) -> None:
             key = f"a{len(arrays)}"
             arrays[key] = values
             layout[kind][name] = {"key": key, "dims": list(var.dims), "attrs": dict(var.attrs)}
-    arrays["layout"] = np.array(json.dumps(layout))
+    return arrays, layout
+
+
+def _chunk_dataset(arrays: Any, layout: dict[str, Any]) -> xr.Dataset:
+    """The chunk Dataset of a chunk file's arrays (a mapping by key) and parsed layout."""
+    parts = {
+        kind: {
+            name: (meta["dims"], arrays[meta["key"]], meta["attrs"])
+            for name, meta in layout[kind].items()
+        }
+        for kind in ("coords", "data_vars")
+    }
+    return xr.Dataset(parts["data_vars"], coords=parts["coords"], attrs=layout["attrs"])
+
+
+def _as_read(ds: xr.Dataset) -> xr.Dataset:
+    """What :func:`_load_chunk` of ``ds`` saved would give, without the file."""
+    arrays, layout = _chunk_record(ds)
+    return _chunk_dataset(arrays, json.loads(json.dumps(layout)))
+
+
+def _save_chunk(ds: xr.Dataset, path: Path) -> xr.Dataset:
+    """Write a chunk file; returns what reading it back gives (:func:`_as_read`)."""
+    arrays, layout = _chunk_record(ds)
+    text = json.dumps(layout)
     with atomic_path(path) as tmp, tmp.open("wb") as fh:
-        np.savez(fh, **arrays)
+        np.savez(fh, **arrays, layout=np.array(text))
+    return _chunk_dataset(arrays, json.loads(text))
 
 
 def _load_chunk(path: Path) -> xr.Dataset:
     with np.load(path, allow_pickle=False) as archive:
-        layout = json.loads(str(archive["layout"]))
-        parts = {
-            kind: {
-                name: (meta["dims"], archive[meta["key"]], meta["attrs"])
-                for name, meta in layout[kind].items()
-            }
-            for kind in ("coords", "data_vars")
-        }
-    return xr.Dataset(parts["data_vars"], coords=parts["coords"], attrs=layout["attrs"])
+        return _chunk_dataset(archive, json.loads(str(archive["layout"])))
+
+
+def _combine(parts: list[xr.Dataset], campaign: Campaign) -> xr.Dataset:
+    """Chunks (as read from their files) as one campaign Dataset, its runs in order."""
+    if not parts:
+        return _finalize(xr.Dataset(coords={"run": ("run", np.zeros(0, np.int64))}), campaign)
+    ds = xr.concat(parts, dim="run", data_vars="all", join="outer", combine_attrs="drop")
+    ds = ds.sel(run=ds["run"] < campaign.runs)
+    return _finalize(ds, campaign)
 
 
 def _finalize(ds: xr.Dataset, campaign: Campaign) -> xr.Dataset:
@@ -901,16 +928,8 @@ def open_campaign(folder: str | Path, campaign: Campaign | None = None) -> xr.Da
             raise CampaignError(f"{folder}: not a campaign folder (no campaign.json)")
         stored = json.loads(manifest.read_text())
         campaign = _campaign_from_manifest(stored, folder)
-    parts = []
-    for first, _, path in _finished_chunks(folder):
-        if first >= campaign.runs:
-            continue
-        parts.append(_load_chunk(path))
-    if not parts:
-        return _finalize(xr.Dataset(coords={"run": ("run", np.zeros(0, np.int64))}), campaign)
-    ds = xr.concat(parts, dim="run", data_vars="all", join="outer", combine_attrs="drop")
-    ds = ds.sel(run=ds["run"] < campaign.runs)
-    return _finalize(ds, campaign)
+    parts = [_load_chunk(p) for first, _, p in _finished_chunks(folder) if first < campaign.runs]
+    return _combine(parts, campaign)
 
 
 def _campaign_from_manifest(stored: dict[str, Any], folder: Path) -> Campaign:
@@ -1045,7 +1064,8 @@ def run_campaign(
     start_method = "forkserver" if local and start_forkserver() else "spawn"
     folder = Path(out) if out is not None else None
     done: set[int] = set()
-    parts: list[xr.Dataset] = []
+    parts: list[xr.Dataset] = []  # this session's chunks
+    ours: set[int] = set()  # their first runs
     if folder is not None:
         check_folder(folder, campaign)
         for first, last, _ in _finished_chunks(folder):
@@ -1130,10 +1150,14 @@ def run_campaign(
                 worker = f"{chunk.attrs['worker_host']}:{chunk.attrs['worker_pid']}"
                 if chunk.attrs["compile_s"] > 0:
                     compile_s[worker] = compile_s.get(worker, 0.0) + chunk.attrs["compile_s"]
+                # Kept as read back from its file: the campaign's Dataset at the end is then
+                # what open_campaign gives, without reading every file again (0.45 s for
+                # 1000 runs, while the workers would wait for the report's first task).
                 if folder is not None:
-                    _save_chunk(chunk, _chunk_path(folder, first, last))
+                    parts.append(_save_chunk(chunk, _chunk_path(folder, first, last)))
                 else:
-                    parts.append(chunk)
+                    parts.append(_as_read(chunk))
+                ours.add(first)
                 done_now += last - first + 1
                 if progress:
                     progress(skipped + done_now, campaign.runs, "simulating")
@@ -1143,13 +1167,13 @@ def run_campaign(
             raise
         wall_s = time.perf_counter() - start
         if folder is not None:
-            ds = open_campaign(folder, campaign)
-        elif parts:
-            ds = _finalize(
-                xr.concat(parts, dim="run", join="outer", combine_attrs="drop"), campaign
-            )
-        else:
-            ds = _finalize(xr.Dataset(coords={"run": ("run", np.zeros(0, np.int64))}), campaign)
+            # Earlier sessions' chunks are read from their files.
+            parts += [
+                _load_chunk(path)
+                for first, _, path in _finished_chunks(folder)
+                if first not in ours and first < campaign.runs
+            ]
+        ds = _combine(parts, campaign)
         result = CampaignRun(
             dataset=ds,
             runs_total=campaign.runs,
