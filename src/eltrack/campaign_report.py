@@ -347,8 +347,10 @@ def write_report(
             # The full series (tens of megabytes) never leaves its worker; a figure task
             # elsewhere receives the thinned copy, which is what the figures plot anyway.
             target = str(folder / "worst_run")
+            # The thinning first (it takes milliseconds), so that the figures can start on
+            # another worker while this one writes the data files.
+            thinned = client.submit(thin, future, pure=False, priority=1)
             data = client.submit(write_run, future, target, (), True, pure=False)
-            thinned = client.submit(thin, future, pure=False)
             figures = [
                 client.submit(write_replay_figure, thinned, target, name, pure=False)
                 for name in PAPER_FIGURES
