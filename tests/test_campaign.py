@@ -38,7 +38,8 @@ from eltrack.plots import PAPER_FIGURES
 distributed = pytest.importorskip("distributed")
 
 ROOT = Path(__file__).resolve().parents[1]
-ELTRACK = [sys.executable, "-m", "eltrack.cli"]
+# The command as installed: its entry point starts the fork server first.
+ELTRACK = [sys.executable, "-m", "eltrack"]
 
 SPEC = """
 name = "test"
