@@ -14,14 +14,16 @@ model error, 100 s at dt = 1 ms unless ``--horizon`` says otherwise):
    to the direct batch call;
 5. the direct batch call again. The machine's speed drifts by several per cent within
    minutes, so the campaign is compared with the mean of the direct calls made just before
-   and just after it (both are printed, and the ratio to each).
+   and just after it (both are printed, and the ratio to each). With ``--repeats R``, R
+   campaigns alternate with R + 1 direct calls, and the JSON figures are the medians (every
+   repeat is printed, and listed in the JSON).
 
 The last line is one JSON object: ``batch_us_per_run_step_per_core``, ``single_us_per_step``,
 ``campaign_1000_s`` (measured when ``--runs 1000``, else scaled from the measured run rate and
 marked ``campaign_1000_estimated``), ``dask_overhead`` (campaign time / mean direct batch time - 1),
 and the other figures printed above it.
 
-Usage: ``python benchmarks/bench_campaign.py [--runs N] [--horizon T] [--workers W]``
+Usage: ``python benchmarks/bench_campaign.py [--runs N] [--horizon T] [--workers W] [--repeats R]``
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -73,11 +76,32 @@ def compile_cost(cache_dir: str | None) -> dict[str, float]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def run_command(args: argparse.Namespace) -> tuple[float, dict]:
+    """``eltrack campaign`` as a user runs it, in a fresh folder: its wall time and session."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "campaign"
+        # The installed command's entry point (``eltrack.__main__``).
+        cmd = [sys.executable, "-m", "eltrack", "campaign", str(SPEC), "--out", str(out)]
+        cmd += ["--runs", str(args.runs), "--set", f"simulation.horizon={args.horizon}"]
+        if args.workers:
+            cmd += ["--workers", str(args.workers)]
+        start = time.perf_counter()
+        subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - start
+        return wall, json.loads((out / "campaign.json").read_text())["last_session"]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--runs", type=int, default=1000, help="runs of the campaign")
     parser.add_argument("--horizon", type=float, default=100.0, help="seconds per run")
     parser.add_argument("--workers", type=int, default=None, help="local Dask workers")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="campaigns, each between two direct calls; the JSON figures are their medians",
+    )
     args = parser.parse_args()
 
     from eltrack.campaign import load_campaign
@@ -135,45 +159,45 @@ def main() -> None:
         f"({timings.wall_s:.1f} s on {cores} threads, building the runs {build_s:.1f} s)"
     )
 
-    # 4. The campaign command, end to end.
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "campaign"
-        cmd = [
-            sys.executable,
-            "-m",
-            "eltrack.cli",
-            "campaign",
-            str(SPEC),
-            "--out",
-            str(out),
-            "--runs",
-            str(args.runs),
-            "--set",
-            f"simulation.horizon={args.horizon}",
-        ]
-        if args.workers:
-            cmd += ["--workers", str(args.workers)]
-        start = time.perf_counter()
-        subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
-        campaign_s = time.perf_counter() - start
-        session = json.loads((out / "campaign.json").read_text())["last_session"]
-    chunks_s = session["wall_s"]
-
-    # 5. The direct call again, after the campaign.
-    direct_after = direct_call()[0]
-    direct_s = 0.5 * (direct_before + direct_after)
-    overhead = campaign_s / direct_s - 1.0
-    print(
-        f"eltrack campaign       {campaign_s:8.1f} s end to end ({args.runs / campaign_s:.3g} "
-        f"runs/s; last chunk after {chunks_s:.1f} s, then the report) on "
-        f"{session['workers']} workers, chunks of {session['chunk_size']}"
-    )
-    print(
-        f"direct batch call      {direct_before:8.1f} s before, {direct_after:.1f} s after "
-        f"({100 * (campaign_s / direct_before - 1):+.1f} %, "
-        f"{100 * (campaign_s / direct_after - 1):+.1f} %)"
-    )
-    print(f"  mean                 {direct_s:8.1f} s  ->  Dask overhead {100 * overhead:+.1f} %")
+    # 4. The campaign command, end to end, and 5. the direct call again after it; with
+    # --repeats R, R campaigns between R + 1 direct calls, each campaign compared with the
+    # mean of the two calls around it.
+    campaigns: list[float] = []
+    chunk_walls: list[float] = []
+    directs = [direct_before]
+    overheads: list[float] = []
+    for _ in range(args.repeats):
+        campaign_s, session = run_command(args)
+        chunks_s = session["wall_s"]
+        direct_after = direct_call()[0]
+        direct_s = 0.5 * (directs[-1] + direct_after)
+        overhead = campaign_s / direct_s - 1.0
+        print(
+            f"eltrack campaign       {campaign_s:8.1f} s end to end ({args.runs / campaign_s:.3g} "
+            f"runs/s; last chunk after {chunks_s:.1f} s, then the report) on "
+            f"{session['workers']} workers, chunks of {session['chunk_size']}"
+        )
+        print(
+            f"direct batch call      {directs[-1]:8.1f} s before, {direct_after:.1f} s after "
+            f"({100 * (campaign_s / directs[-1] - 1):+.1f} %, "
+            f"{100 * (campaign_s / direct_after - 1):+.1f} %)"
+        )
+        print(
+            f"  mean                 {direct_s:8.1f} s  ->  Dask overhead {100 * overhead:+.1f} %"
+        )
+        campaigns.append(campaign_s)
+        chunk_walls.append(chunks_s)
+        directs.append(direct_after)
+        overheads.append(overhead)
+    campaign_s = statistics.median(campaigns)
+    chunks_s = statistics.median(chunk_walls)
+    overhead = statistics.median(overheads)
+    direct_s = statistics.median(directs)
+    if args.repeats > 1:
+        print(
+            f"median of {args.repeats}        {campaign_s:8.1f} s, Dask overhead "
+            f"{100 * overhead:+.1f} % (best {min(campaigns):.1f} s, {100 * min(overheads):+.1f} %)"
+        )
     if args.runs == 1000:
         campaign_1000 = campaign_s
         estimated = False
@@ -195,8 +219,12 @@ def main() -> None:
                 "cores": cores,
                 "campaign_s": round(campaign_s, 2),
                 "direct_batch_s": round(direct_s, 2),
-                "direct_batch_before_s": round(direct_before, 2),
-                "direct_batch_after_s": round(direct_after, 2),
+                "direct_batch_before_s": round(directs[0], 2),
+                "direct_batch_after_s": round(directs[-1], 2),
+                "repeats": args.repeats,
+                "campaigns_s": [round(c, 2) for c in campaigns],
+                "direct_batches_s": [round(d, 2) for d in directs],
+                "dask_overheads": [round(o, 4) for o in overheads],
                 "batch_serial_us_per_run_step": round(serial_us, 4),
                 "compile_cold_s": round(cold["compile_s"], 2),
                 "compile_warm_s": round(warm["compile_s"], 4),
