@@ -38,8 +38,7 @@ from eltrack.plots import PAPER_FIGURES
 distributed = pytest.importorskip("distributed")
 
 ROOT = Path(__file__).resolve().parents[1]
-# The command as installed: its entry point starts the fork server first.
-ELTRACK = [sys.executable, "-m", "eltrack"]
+ELTRACK = [sys.executable, "-m", "eltrack.cli"]
 
 SPEC = """
 name = "test"

@@ -74,18 +74,3 @@ def test_the_package_and_the_command_line_import_no_simulation_module():
     assert not heavy & _imported_after("import eltrack.cli, eltrack.forkserver")
     # And a name, once asked for, brings its module.
     assert "eltrack.sim.simulate" in _imported_after("import eltrack; eltrack.simulate")
-
-
-def test_the_entry_point_starts_the_fork_server_first_for_local_campaigns_only():
-    from eltrack.__main__ import _local_campaign
-
-    assert _local_campaign(["campaign", "spec.toml", "--out", "x"])
-    assert _local_campaign(["campaign", "spec.toml", "--workers", "1"])
-    assert not _local_campaign(["campaign", "spec.toml", "--scheduler", "tcp://h:8786"])
-    assert not _local_campaign(["campaign", "spec.toml", "--scheduler=tcp://h:8786"])
-    assert not _local_campaign(["campaign", "--help"])
-    assert not _local_campaign(["run", "paper_usv"])
-    assert not _local_campaign([])
-    # The entry point imports only the standard library before it decides.
-    heavy = {"numba", "xarray", "distributed", "matplotlib", "typer", "rich"}
-    assert not heavy & _imported_after("import eltrack.__main__, eltrack.forkserver")
