@@ -80,8 +80,7 @@ def run_command(args: argparse.Namespace) -> tuple[float, dict]:
     """``eltrack campaign`` as a user runs it, in a fresh folder: its wall time and session."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "campaign"
-        # The installed command's entry point (``eltrack.__main__``).
-        cmd = [sys.executable, "-m", "eltrack", "campaign", str(SPEC), "--out", str(out)]
+        cmd = [sys.executable, "-m", "eltrack.cli", "campaign", str(SPEC), "--out", str(out)]
         cmd += ["--runs", str(args.runs), "--set", f"simulation.horizon={args.horizon}"]
         if args.workers:
             cmd += ["--workers", str(args.workers)]
