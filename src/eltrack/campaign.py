@@ -1065,10 +1065,11 @@ def run_campaign(
     folder = Path(out) if out is not None else None
     done: set[int] = set()
     parts: list[xr.Dataset] = []  # this session's chunks
-    ours: set[int] = set()  # their first runs
+    earlier: list[tuple[int, int, Path]] = []  # the chunk files found at the start
     if folder is not None:
         check_folder(folder, campaign)
-        for first, last, _ in _finished_chunks(folder):
+        earlier = _finished_chunks(folder)
+        for first, last, _ in earlier:
             done.update(range(first, last + 1))
     pending = [i for i in range(campaign.runs) if i not in done]
     skipped = campaign.runs - len(pending)
@@ -1157,7 +1158,6 @@ def run_campaign(
                     parts.append(_save_chunk(chunk, _chunk_path(folder, first, last)))
                 else:
                     parts.append(_as_read(chunk))
-                ours.add(first)
                 done_now += last - first + 1
                 if progress:
                     progress(skipped + done_now, campaign.runs, "simulating")
@@ -1166,13 +1166,8 @@ def run_campaign(
                 fut.cancel()
             raise
         wall_s = time.perf_counter() - start
-        if folder is not None:
-            # Earlier sessions' chunks are read from their files.
-            parts += [
-                _load_chunk(path)
-                for first, _, path in _finished_chunks(folder)
-                if first not in ours and first < campaign.runs
-            ]
+        # Earlier sessions' chunks are read from their files.
+        parts += [_load_chunk(path) for first, _, path in earlier if first < campaign.runs]
         ds = _combine(parts, campaign)
         result = CampaignRun(
             dataset=ds,
