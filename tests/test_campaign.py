@@ -388,7 +388,9 @@ def test_resume_after_interrupts_loses_and_repeats_nothing(tmp_path, client):
     _wait_for_more_chunks(proc, out, 0)
     os.killpg(proc.pid, signal.SIGINT)
     assert proc.wait(timeout=300) == 130
-    assert "interrupted" in proc.stderr.read()
+    stderr = proc.stderr.read()
+    # The command's one line; the workers, which got the signal too, print nothing.
+    assert "interrupted" in stderr and "Traceback" not in stderr, stderr
     after_ctrl_c = _chunk_files(out)
     rows = (out / "runs.csv").read_text().splitlines()
     assert len(rows) - 1 == 2 * len(after_ctrl_c) < 40

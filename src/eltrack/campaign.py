@@ -38,6 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from .atomic import atomic_path
 from .forkserver import start_forkserver
+from .interrupts import held_interrupts
 from .metrics import METRIC_NAMES, run_metrics
 from .result import make_dataset, status_text
 from .scenario import Scenario, ScenarioError, load_scenario
@@ -1095,20 +1096,21 @@ def run_campaign(
                 client = Client(scheduler, timeout="30s")
             else:
                 n_workers = workers or cores
-                with dask.config.set(
-                    {
-                        **LOCAL_CLUSTER_CONFIG,
-                        "distributed.worker.multiprocessing-method": start_method,
-                    }
-                ):
-                    cluster = LocalCluster(
-                        n_workers=n_workers,
-                        threads_per_worker=1,
-                        processes=True,
-                        dashboard_address=":0",
-                        silence_logs=40,
-                    )
-                client = Client(cluster)
+                config = {
+                    **LOCAL_CLUSTER_CONFIG,
+                    "distributed.worker.multiprocessing-method": start_method,
+                }
+                # A Ctrl-C here would leave a half-started cluster no one can close.
+                with held_interrupts():
+                    with dask.config.set(config):
+                        cluster = LocalCluster(
+                            n_workers=n_workers,
+                            threads_per_worker=1,
+                            processes=True,
+                            dashboard_address=":0",
+                            silence_logs=40,
+                        )
+                    client = Client(cluster)
                 if threads is None:
                     threads = max(1, cores // n_workers)
         slots = sum(client.nthreads().values()) or 1

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import signal
+import threading
 import time
 from pathlib import Path
 from types import FrameType
@@ -51,11 +52,34 @@ class _RateColumn(ProgressColumn):
         return Text("" if speed is None else f"{speed:.3g} runs/s", style="progress.data.speed")
 
 
+# Set by the handler below: the command stops at its next step even if the KeyboardInterrupt
+# raised for the signal never reached it (see there).
+_INTERRUPTED = threading.Event()
+
+
+def _in_finalizer(frame: FrameType | None) -> bool:
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _interrupt(signum: int, frame: FrameType | None) -> None:
     # Ctrl-C and SIGTERM (a batch scheduler's kill, a closed terminal) take one path: cancel
     # the chunks in flight, keep the finished ones, shut the workers down. The cluster's
     # complaints about the tasks it is told to forget are expected then, not news.
     logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    _INTERRUPTED.set()
+    # Python runs signal handlers in the main thread wherever it is, a finalizer included,
+    # and an exception raised in a finalizer is printed ("Exception ignored in ...") and
+    # dropped. distributed's Future.__del__ runs in the main thread as the command drops
+    # finished chunks: a Ctrl-C handled there was lost, one time in eight (the command then
+    # finished the campaign, or waited for ever on workers that had stopped). The signal is
+    # then delivered again, to be handled outside.
+    if _in_finalizer(frame):
+        threading.Timer(0.01, signal.raise_signal, (signum,)).start()
+        return
     raise KeyboardInterrupt
 
 
@@ -103,6 +127,7 @@ def run_campaign_command(
     except (CampaignError, ScenarioError) as exc:
         return fail(str(exc))
     logging.getLogger("distributed").setLevel(logging.ERROR)
+    _INTERRUPTED.clear()
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     s = campaign.spec
     console.print(
@@ -129,6 +154,9 @@ def run_campaign_command(
 
     def update(done: int, total: int, phase: str) -> None:
         nonlocal task_id
+        # An interrupt whose KeyboardInterrupt some library caught stops the command here.
+        if _INTERRUPTED.is_set():
+            raise KeyboardInterrupt
         if task_id is None:
             task_id = progress.add_task(phase, total=total, completed=done)
         else:

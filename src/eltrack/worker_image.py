@@ -4,19 +4,25 @@ The workers' fork server (:mod:`eltrack.forkserver`) imports it, and each worker
 a fork of that server. So the server does, once, what every worker would otherwise do first:
 import Dask's worker, the campaign's task and the batched kernel it calls, and matplotlib's
 figure and backends (for the worst run's figures, drawn on the workers); set up numba's CPU
-target; and leave the result out of the garbage collector's sweeps. Nothing else imports it.
+target; and leave the result out of the garbage collector's sweeps. The workers ignore
+Ctrl-C (the command that owns them handles it). Nothing else imports it.
 """
 
 from __future__ import annotations
 
 import signal
 
-# First: a Ctrl-C meant for the command reaches this process too while it imports (the fork
-# server ignores SIGINT only once its preload is done), and would print a traceback of an
-# import the command no longer needs. The workers get the default handler back below.
+# First: a Ctrl-C at the terminal reaches every process of the command's group, this server
+# and the workers forked from it included (they inherit the handler set at the end). The
+# command handles it: it cancels the chunks in flight, keeps the finished ones and closes the
+# cluster, whose nannies stop the workers. A KeyboardInterrupt here would only print a
+# traceback: of an import the command no longer needs while the server preloads, of
+# distributed's nanny code in a worker.
 signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 import gc  # noqa: E402
+import logging  # noqa: E402
+from types import FrameType  # noqa: E402
 
 import distributed  # noqa: E402, F401
 import matplotlib.backends.backend_agg  # noqa: E402, F401
@@ -38,4 +44,11 @@ norm2(np.zeros(1))
 # recommends this before forking, and it keeps the pages shared with the server).
 gc.freeze()
 
-signal.signal(signal.SIGINT, signal.default_int_handler)
+
+def _stopping_soon(signum: int, frame: FrameType | None) -> None:
+    # The command stops this worker next; a heartbeat that meets the closing scheduler then
+    # logs an error with its traceback, expected and not news.
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+
+
+signal.signal(signal.SIGINT, _stopping_soon)
