@@ -10,7 +10,7 @@ import time
 import pytest
 
 from eltrack import campaign_cli
-from eltrack.interrupts import held_interrupts
+from eltrack.interrupts import held_interrupts, interrupts_outside_finalizers
 
 
 def _busy(seconds: float) -> None:
@@ -19,31 +19,45 @@ def _busy(seconds: float) -> None:
         time.sleep(0.005)
 
 
-def test_a_ctrl_c_handled_inside_a_finalizer_still_stops_the_command():
-    # Python drops an exception raised in a finalizer; distributed's Future.__del__ runs in
-    # the command's main thread, so the signal can be handled there (seen: one Ctrl-C in eight
-    # lost). The command's handler must still end in a KeyboardInterrupt outside it.
-    class Finalized:
-        def __del__(self) -> None:
-            os.kill(os.getpid(), signal.SIGINT)
-            for _ in range(1000):  # the handler runs at this loop's first check, in __del__
-                pass
+class _Finalized:
+    def __del__(self) -> None:
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(1000):  # the handler runs at this loop's first check, in __del__
+            pass
 
-    level = logging.getLogger("distributed").level
-    previous = signal.signal(signal.SIGINT, campaign_cli._interrupt)
-    raised_at = None
+
+def _seconds_to_interrupt(handler) -> float | None:
+    """Drop a _Finalized, then wait up to 2 s: when the KeyboardInterrupt came, or None."""
+    previous = signal.signal(signal.SIGINT, handler)
     try:
-        Finalized()
-        deadline = time.monotonic() + 5.0
+        start = time.monotonic()
         try:
-            while time.monotonic() < deadline:
-                time.sleep(0.005)
+            with interrupts_outside_finalizers():
+                _Finalized()
+                _busy(2.0)
         except KeyboardInterrupt:
-            raised_at = deadline - time.monotonic()
+            return time.monotonic() - start
+        return None
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def test_a_ctrl_c_handled_inside_a_finalizer_is_raised_outside_it():
+    # Python drops an exception raised in a finalizer; distributed's Future.__del__ runs in
+    # the campaign's main thread, so the signal can be handled there (seen: one Ctrl-C in
+    # eight lost by the command).
+    waited = _seconds_to_interrupt(signal.default_int_handler)
+    assert waited is not None and waited < 0.5
+
+
+def test_the_command_s_handler_gets_the_interrupt_from_outside_the_finalizer_too():
+    level = logging.getLogger("distributed").level
+    try:
+        waited = _seconds_to_interrupt(campaign_cli._interrupt)
+    finally:
         logging.getLogger("distributed").setLevel(level)
-    assert raised_at is not None and raised_at > 4.0
+    assert waited is not None and waited < 0.5
+    # ...and remembers it, for a KeyboardInterrupt that a library might catch.
     assert campaign_cli._INTERRUPTED.is_set()
     campaign_cli._INTERRUPTED.clear()
 

@@ -38,7 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from .atomic import atomic_path
 from .forkserver import start_forkserver
-from .interrupts import held_interrupts
+from .interrupts import held_interrupts, interrupts_outside_finalizers
 from .metrics import METRIC_NAMES, run_metrics
 from .result import make_dataset, status_text
 from .scenario import Scenario, ScenarioError, load_scenario
@@ -1016,6 +1016,8 @@ def _local_cores() -> int:
         return os.cpu_count() or 1
 
 
+# Outside finalizers: the caller lets go of each finished chunk's future here.
+@interrupts_outside_finalizers()
 def run_campaign(
     campaign: Campaign,
     out: str | Path | None = None,

@@ -52,34 +52,19 @@ class _RateColumn(ProgressColumn):
         return Text("" if speed is None else f"{speed:.3g} runs/s", style="progress.data.speed")
 
 
-# Set by the handler below: the command stops at its next step even if the KeyboardInterrupt
-# raised for the signal never reached it (see there).
+# Set by the handler below: the command stops at its next step even if a library caught the
+# KeyboardInterrupt raised for the signal.
 _INTERRUPTED = threading.Event()
-
-
-def _in_finalizer(frame: FrameType | None) -> bool:
-    while frame is not None:
-        if frame.f_code.co_name == "__del__":
-            return True
-        frame = frame.f_back
-    return False
 
 
 def _interrupt(signum: int, frame: FrameType | None) -> None:
     # Ctrl-C and SIGTERM (a batch scheduler's kill, a closed terminal) take one path: cancel
     # the chunks in flight, keep the finished ones, shut the workers down. The cluster's
-    # complaints about the tasks it is told to forget are expected then, not news.
+    # complaints about the tasks it is told to forget are expected then, not news. While the
+    # campaign runs, a signal that lands in a finalizer comes here again from outside it
+    # (eltrack.interrupts).
     logging.getLogger("distributed").setLevel(logging.CRITICAL)
     _INTERRUPTED.set()
-    # Python runs signal handlers in the main thread wherever it is, a finalizer included,
-    # and an exception raised in a finalizer is printed ("Exception ignored in ...") and
-    # dropped. distributed's Future.__del__ runs in the main thread as the command drops
-    # finished chunks: a Ctrl-C handled there was lost, one time in eight (the command then
-    # finished the campaign, or waited for ever on workers that had stopped). The signal is
-    # then delivered again, to be handled outside.
-    if _in_finalizer(frame):
-        threading.Timer(0.01, signal.raise_signal, (signum,)).start()
-        return
     raise KeyboardInterrupt
 
 
