@@ -378,6 +378,32 @@ def _wait_for_more_chunks(proc: subprocess.Popen, out: Path, than: int) -> None:
         time.sleep(0.005)
 
 
+def test_a_ctrl_c_lost_in_a_finalizer_still_stops_run_campaign(tmp_path, client):
+    # The interrupt lands in a finalizer (as in distributed's Future.__del__) while the
+    # campaign waits for chunks: run_campaign must still end in a KeyboardInterrupt.
+    class Finalized:
+        def __del__(self) -> None:
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):
+                pass
+
+    phases = []
+
+    def progress(done: int, total: int, phase: str) -> None:
+        phases.append(phase)
+        if phase == "simulating" and phases.count("simulating") == 1:
+            Finalized()
+
+    campaign = load_campaign(_spec(tmp_path, runs=12, horizon=2.0))
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_campaign(campaign, None, client=client, chunk_size=1, progress=progress)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert phases.count("simulating") < 12
+
+
 def test_resume_after_interrupts_loses_and_repeats_nothing(tmp_path, client):
     spec = _spec(tmp_path, runs=40, horizon=8.0)
     spec.write_text(spec.read_text().replace("chunk_size = 4", "chunk_size = 2"))

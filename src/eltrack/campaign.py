@@ -998,6 +998,8 @@ LOCAL_CLUSTER_CONFIG = {
     "distributed.admin.system-monitor.interval": "5s",
     "distributed.worker.memory.monitor-interval": "1s",
     "distributed.admin.tick.interval": "1s",
+    # Each worker runs this module's dask_setup: it lets the command handle Ctrl-C.
+    "distributed.worker.preload": ["eltrack.worker_image"],
 }
 
 
@@ -1212,9 +1214,13 @@ def run_campaign(
     finally:
         # Bounded waits: after an interrupt a worker may still be inside a compiled call, and
         # an unbounded close would keep the command alive after the user asked it to stop.
-        if own_client and client is not None:
-            client.close(timeout=10)
-        if cluster is not None:
-            cluster.close(timeout=20)
-        if warm_up is not None:
-            warm_up.join()
+        try:
+            if own_client and client is not None:
+                client.close(timeout=10)
+        finally:
+            # Even when the client's close failed or was interrupted: the workers ignore
+            # Ctrl-C, and nothing else would stop them before this process exits.
+            if cluster is not None:
+                cluster.close(timeout=20)
+            if warm_up is not None:
+                warm_up.join()

@@ -2,14 +2,18 @@
 
 Python runs a signal's handler in the main thread, at the next point where that thread checks
 for signals, whatever it is running then. Two places make that wrong for a campaign, and the
-context managers here (both usable as decorators) keep a handler out of them.
+context managers here (both usable as decorators) keep a handler's KeyboardInterrupt out of
+them. Both act in the main thread only, the one where Python runs handlers; elsewhere they
+do nothing.
 """
 
 from __future__ import annotations
 
+import _thread
 import signal
+import sys
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
 from typing import Any
@@ -19,6 +23,10 @@ __all__ = ["held_interrupts", "interrupts_outside_finalizers"]
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
 @contextmanager
 def held_interrupts() -> Iterator[None]:
     """Hold SIGINT and SIGTERM during the block and deliver them when it ends.
@@ -26,25 +34,33 @@ def held_interrupts() -> Iterator[None]:
     A Ctrl-C that lands inside ``LocalCluster(...)`` leaves a half-started cluster that no one
     holds: nothing can close it, and distributed's exit hook then fails on it with a
     traceback after the command's own message. Held, the signal reaches its handler once the
-    cluster exists and can be closed. A second signal during the block is not held (a user who
-    presses Ctrl-C again means it). Only Python-level handlers are replaced, and only in the
-    main thread, the one place where Python runs them; ``SIG_DFL`` and ``SIG_IGN`` are left
-    as they are.
+    cluster exists and can be closed. A second signal during the block goes to its handler at
+    once (a user who presses Ctrl-C again means it). Only Python-level handlers are replaced;
+    ``SIG_DFL`` and ``SIG_IGN`` are left as they are.
     """
-    if threading.current_thread() is not threading.main_thread():
+    if not _in_main_thread():
         yield
         return
     held: list[int] = []
+    closing = False
+    previous: dict[int, Any] = {}
 
     def hold(signum: int, frame: FrameType | None) -> None:
-        if held:
-            raise KeyboardInterrupt
+        # While the handlers are put back, a signal is only noted: it is delivered below.
+        if held and not closing:
+            held.clear()  # the first one goes with this one
+            previous[signum](signum, frame)
+            return
         held.append(signum)
 
-    previous = _replace_handlers(lambda handler: hold)
+    for sig in _SIGNALS:
+        handler = signal.getsignal(sig)
+        if callable(handler):
+            previous[sig] = signal.signal(sig, hold)
     try:
         yield
     finally:
+        closing = True
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         # In the main thread, raise_signal runs the restored handler before it returns.
@@ -52,51 +68,57 @@ def held_interrupts() -> Iterator[None]:
             signal.raise_signal(sig)
 
 
-def _in_finalizer(frame: FrameType | None) -> bool:
-    while frame is not None:
-        if frame.f_code.co_name == "__del__":
-            return True
-        frame = frame.f_back
-    return False
-
-
 @contextmanager
 def interrupts_outside_finalizers() -> Iterator[None]:
-    """During the block, a SIGINT or SIGTERM handled inside a finalizer is delivered again.
+    """During the block, a KeyboardInterrupt that a finalizer drops is raised again, outside.
 
-    An exception raised in a finalizer is printed ("Exception ignored in ...") and dropped,
-    and distributed's ``Future.__del__`` runs in the main thread each time the caller lets go
-    of a finished chunk's future: a Ctrl-C handled there was lost, one time in eight in the
-    command (which then finished the campaign, or waited for ever on workers the same signal
-    had stopped). Its handler now runs again 10 ms later, outside. Python-level handlers
-    only, in the main thread only.
+    An exception raised in a finalizer (``__del__``, a weakref callback, a generator closed by
+    the collector, a ``gc`` callback) is printed ("Exception ignored in ...") and dropped.
+    distributed's ``Future.__del__`` runs in the main thread each time the caller lets go of a
+    finished chunk's future, so a Ctrl-C whose handler ran there was lost: one time in eight
+    in the command, which then finished the campaign (or, when the same signal had stopped
+    the workers, waited for them for ever). Python reports each such exception to
+    :func:`sys.unraisablehook`; during the block, a KeyboardInterrupt that reaches it is not
+    printed, and SIGINT's handler runs again 10 ms later, when the main thread is (most
+    likely) out of the finalizer; if not, the same happens again. One still due when the
+    block ends runs then, so it never reaches code after the block. Other reports go to the
+    hook that was there before.
     """
-    if threading.current_thread() is not threading.main_thread():
+    if not _in_main_thread():
         yield
         return
+    previous = sys.unraisablehook
+    lock = threading.Lock()
+    state = {"due": False, "open": True}
 
-    def outside_finalizers(handler: Callable[[int, FrameType | None], Any]):
-        def deliver(signum: int, frame: FrameType | None) -> None:
-            if _in_finalizer(frame):
-                threading.Timer(0.01, signal.raise_signal, (signum,)).start()
+    def fire() -> None:
+        with lock:
+            if not (state["open"] and state["due"]):
                 return
-            handler(signum, frame)
+            state["due"] = False
+        # Marks SIGINT as arrived; the main thread runs its handler at its next check.
+        _thread.interrupt_main(signal.SIGINT)
 
-        return deliver
+    def redeliver(unraisable: Any) -> None:
+        if not issubclass(unraisable.exc_type, KeyboardInterrupt):
+            previous(unraisable)
+            return
+        # Not from here: this hook is itself called inside the finalizer's frame, where a
+        # handler's exception would be dropped again.
+        with lock:
+            state["due"] = True
+        timer = threading.Timer(0.01, fire)
+        timer.daemon = True
+        timer.start()
 
-    previous = _replace_handlers(outside_finalizers)
+    sys.unraisablehook = redeliver
     try:
         yield
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-
-
-def _replace_handlers(make: Callable[[Any], Any]) -> dict[int, Any]:
-    """Replace each Python-level handler of :data:`_SIGNALS` by ``make(handler)``; the old ones."""
-    previous = {}
-    for sig in _SIGNALS:
-        handler = signal.getsignal(sig)
-        if callable(handler):
-            previous[sig] = signal.signal(sig, make(handler))
-    return previous
+        # First the plain stores, which cannot run a handler; the lock's call can.
+        sys.unraisablehook = previous
+        state["open"] = False
+        with lock:
+            due, state["due"] = state["due"], False
+        if due:
+            _thread.interrupt_main(signal.SIGINT)

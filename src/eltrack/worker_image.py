@@ -4,8 +4,9 @@ The workers' fork server (:mod:`eltrack.forkserver`) imports it, and each worker
 a fork of that server. So the server does, once, what every worker would otherwise do first:
 import Dask's worker, the campaign's task and the batched kernel it calls, and matplotlib's
 figure and backends (for the worst run's figures, drawn on the workers); set up numba's CPU
-target; and leave the result out of the garbage collector's sweeps. The workers ignore
-Ctrl-C (the command that owns them handles it). Nothing else imports it.
+target; and leave the result out of the garbage collector's sweeps. Each worker then runs
+its :func:`dask_setup` (the command handles Ctrl-C, not the workers). Nothing else of
+eltrack imports it (off Linux, where workers are spawned, each imports it as its preload).
 """
 
 from __future__ import annotations
@@ -13,11 +14,9 @@ from __future__ import annotations
 import signal
 
 # First: a Ctrl-C at the terminal reaches every process of the command's group, this server
-# and the workers forked from it included (they inherit the handler set at the end). The
-# command handles it: it cancels the chunks in flight, keeps the finished ones and closes the
-# cluster, whose nannies stop the workers. A KeyboardInterrupt here would only print a
-# traceback: of an import the command no longer needs while the server preloads, of
-# distributed's nanny code in a worker.
+# included, and would print a traceback of an import the command no longer needs. The
+# server's children get the default handler back at the end; dask_setup below is for the
+# workers.
 signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 import gc  # noqa: E402
@@ -51,4 +50,17 @@ def _stopping_soon(signum: int, frame: FrameType | None) -> None:
     logging.getLogger("distributed").setLevel(logging.CRITICAL)
 
 
-signal.signal(signal.SIGINT, _stopping_soon)
+def dask_setup(worker: object) -> None:
+    """Run by each worker of the local cluster as it starts (``distributed.worker.preload``).
+
+    The worker ignores Ctrl-C from then on: the command that owns it handles the signal (it
+    cancels the chunks in flight, keeps the finished ones and closes the cluster, whose
+    nannies stop the workers), and the worker's own KeyboardInterrupt only printed a traceback
+    of distributed's nanny code above the command's message. The signal silences the
+    worker's logs instead. Only Dask's workers: other children of the fork server keep
+    Python's default handler.
+    """
+    signal.signal(signal.SIGINT, _stopping_soon)
+
+
+signal.signal(signal.SIGINT, signal.default_int_handler)
