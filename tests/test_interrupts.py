@@ -79,17 +79,20 @@ def _in_gc_callback() -> None:
 
 
 def _seconds_to_interrupt(handler, finalize=_in_del) -> float | None:
-    """Run a finalizer that gets SIGINT, then wait up to 2 s: when the KeyboardInterrupt
-    came, or None."""
+    """Run a finalizer that gets SIGINT, then wait up to 2 s: how long after the finalizer's
+    call the KeyboardInterrupt came (0 if during it), or None."""
     previous = signal.signal(signal.SIGINT, handler)
+    returned = []
     try:
-        start = time.monotonic()
         try:
             with interrupts_outside_finalizers():
+                # The call may take long (a full collection in a large process): the time
+                # that counts is from its end.
                 finalize()
+                returned.append(time.monotonic())
                 _busy(2.0)
         except KeyboardInterrupt:
-            return time.monotonic() - start
+            return time.monotonic() - returned[0] if returned else 0.0
         return None
     finally:
         signal.signal(signal.SIGINT, previous)
