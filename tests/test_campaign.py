@@ -204,6 +204,20 @@ def test_bad_toml_and_bad_command_line_exit_2(tmp_path):
     assert result.exit_code == 2 and "varies this key" in result.output
 
 
+def test_a_ctrl_c_while_the_spec_is_read_says_nothing_ran(tmp_path, monkeypatch):
+    from eltrack import campaign_cli
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(campaign_cli, "load_campaign", interrupted)
+    out = tmp_path / "o"
+    result = CliRunner().invoke(app, ["campaign", str(_spec(tmp_path)), "--out", str(out)])
+    assert result.exit_code == 130
+    assert "interrupted before the campaign started: nothing was run" in result.output
+    assert not out.exists()
+
+
 def test_no_fork_server_means_spawned_workers_not_an_error(tmp_path, monkeypatch):
     import multiprocessing.forkserver
 

@@ -111,6 +111,13 @@ def run_campaign_command(
         resuming = check_folder(out, campaign)
     except (CampaignError, ScenarioError) as exc:
         return fail(str(exc))
+    except KeyboardInterrupt:
+        # Before the handler below is in place: nothing ran, nothing was written.
+        err_console.print(
+            "[bold yellow]interrupted[/] before the campaign started: nothing was run",
+            highlight=False,
+        )
+        return EXIT_INTERRUPTED
     logging.getLogger("distributed").setLevel(logging.ERROR)
     _INTERRUPTED.clear()
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}

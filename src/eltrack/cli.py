@@ -192,7 +192,10 @@ def campaign(
         # First: the fork server imports what the workers need while this process imports
         # the same for itself.
         start_forkserver()
-    from .campaign_cli import run_campaign_command
+    try:
+        from .campaign_cli import run_campaign_command
+    except KeyboardInterrupt:
+        raise typer.Exit(_interrupted_before_start()) from None
 
     _imported()
 
@@ -201,6 +204,16 @@ def campaign(
     )
     if code:
         raise typer.Exit(code)
+
+
+def _interrupted_before_start() -> int:
+    # Ctrl-C before the campaign's own handler is in place (imports, reading the spec):
+    # nothing ran and nothing was written.
+    err_console.print(
+        "[bold yellow]interrupted[/] before the campaign started: nothing was run",
+        highlight=False,
+    )
+    return 130
 
 
 def _runs_progress() -> Progress:
