@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import dask
 import numpy as np
 import pytest
 import xarray as xr
@@ -189,6 +190,31 @@ def test_a_malformed_spec_exits_2_naming_the_problem(tmp_path, old, new, message
     result = CliRunner().invoke(app, ["campaign", str(path), "--out", str(tmp_path / "o")])
     assert result.exit_code == 2
     assert message in result.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_bad_folder_scheduler_or_run_count_exits_2(tmp_path):
+    spec = _spec(tmp_path)
+    (tmp_path / "afile").write_text("")
+    for out, message in [
+        (tmp_path / "afile" / "sub", "afile is not a folder"),
+        (Path("/proc/eltrack-test"), "cannot write there"),
+    ]:
+        result = CliRunner().invoke(app, ["campaign", str(spec), "--out", str(out)])
+        assert result.exit_code == 2 and message in result.output, result.output
+    before = dask.config.get("scheduler", None)
+    result = CliRunner().invoke(
+        app, ["campaign", str(spec), "--out", str(tmp_path / "o"), "--scheduler", "nohost"]
+    )
+    assert result.exit_code == 2 and "scheduler nohost:" in result.output, result.output
+    # The failed client leaves dask's scheduler setting as it found it.
+    assert dask.config.get("scheduler", None) == before
+    # The spec's own count is checked even when --runs replaces it.
+    spec.write_text(spec.read_text().replace("runs = 12", "runs = 0"))
+    with pytest.raises(CampaignError, match="runs: Input should be greater than or equal to 1"):
+        load_campaign(spec, runs=2)
+    result = CliRunner().invoke(app, ["campaign", str(tmp_path), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and "is a folder, not a campaign spec" in result.output
     assert not (tmp_path / "o").exists()
 
 

@@ -135,6 +135,10 @@ BAD = [
         "simulation.record_every: the recorded series would need",
     ),
     (["--out", "/dev/null/x", "--set", "simulation.horizon=1"], "--out /dev/null/x: cannot write"),
+    (["--set", "simulation.horizon=1e308"], "is inf steps; at most 1e+12"),
+    (["--set", "simulation.horizon=1", "--set", "simulation.dt=1e-320"], "simulation.horizon"),
+    (["--set", "controller.rbf.seed=-1"], "controller.rbf.seed"),
+    (["--set", "plant.initial_position[1]=0.5"], "a list is set whole"),
 ]
 
 
@@ -163,6 +167,8 @@ def test_bad_ship_parameter_files_exit_2(tmp_path):
 def test_bad_files_exit_2(tmp_path):
     result = runner.invoke(app, ["run", str(tmp_path / "missing.toml")])
     assert result.exit_code == 2 and "file not found" in _text(result)
+    result = runner.invoke(app, ["run", str(tmp_path)])
+    assert result.exit_code == 2 and "is a folder, not a scenario file" in _text(result)
     bad = tmp_path / "broken.toml"
     bad.write_text("name = 'x'\n[controller\n")
     result = runner.invoke(app, ["run", str(bad)])

@@ -60,6 +60,9 @@ def test_controllers_are_the_law_its_ablations_and_the_baselines():
     assert comparison_scenario(sc, "sliding_mode_sat").controller.switching == "saturation"
     assert parse_controller_names(None) == list(CONTROLLERS)
     assert parse_controller_names(" pid, ranb ,pid") == ["pid", "ranb"]
+    for nothing in (",", "", " , "):
+        with pytest.raises(ScenarioError, match="names no controller"):
+            parse_controller_names(nothing)
     with pytest.raises(ScenarioError, match="--controllers: unknown controller 'nope'"):
         parse_controller_names("pid,nope")
 
@@ -209,6 +212,8 @@ def test_parse_values():
     assert parse_values("[5.0, 0.0, 1.0],[6.0, 0.0, 1.0]") == [[5.0, 0.0, 1.0], [6.0, 0.0, 1.0]]
     assert parse_values("sign,saturation") == ["sign", "saturation"]
     assert parse_values("true,false") == [True, False]
+    # Words mixed with numbers: the numbers stay numbers (an error then names the word).
+    assert parse_values("0.1,abc") == [0.1, "abc"]
     with pytest.raises(ScenarioError, match="--values"):
         parse_values(" ")
 

@@ -100,6 +100,16 @@ def test_missing_and_malformed_files(tmp_path):
         load_scenario("not_a_scenario")
 
 
+def test_a_file_without_a_name_is_named_for_itself(tmp_path):
+    path = tmp_path / "my_ship.toml"
+    path.write_text("")
+    sc = load_scenario(path)
+    assert sc.name == "my_ship"
+    assert sc == Scenario(name="my_ship")  # every other value the default
+    path.write_text('name = "given"\n')
+    assert load_scenario(path).name == "given"
+
+
 def test_defaults_are_the_paper():
     # Every paper and notes §5 value is a default; only the decimation of the stored series
     # (not a parameter of the experiment) differs: the paper scenario keeps every sample.

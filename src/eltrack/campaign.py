@@ -462,6 +462,8 @@ def load_campaign(
         does not have, a distribution that does not fit the key's type, a bad choice value.
     """
     path = Path(source)
+    if path.is_dir():
+        raise CampaignError(f"{path}: is a folder, not a campaign spec")
     if not path.is_file():
         raise CampaignError(f"{path}: file not found")
     label = str(path)
@@ -470,16 +472,17 @@ def load_campaign(
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError(f"{label}: malformed TOML: {exc}") from None
-    if runs is not None:
-        if runs < 1:
-            raise CampaignError(f"--runs {runs}: needs at least one run")
-        data["runs"] = runs
+    if runs is not None and runs < 1:
+        raise CampaignError(f"--runs {runs}: needs at least one run")
     if "set" in data and not isinstance(data["set"], dict):
         raise CampaignError(f"{label}: set: must be a table of dotted keys")
     if "set" in data:
         data["set"] = _flatten(data["set"])
     try:
+        # The file as written, its own run count included, even when --runs replaces it.
         spec = CampaignSpec.model_validate(data)
+        if runs is not None:
+            spec = CampaignSpec.model_validate({**data, "runs": runs})
     except ValidationError as err:
         raise CampaignError(_format_error(err, label)) from None
     return _campaign(spec, label, text, path.parent, overrides or {})
@@ -755,6 +758,28 @@ def default_chunk_size(runs: int, slots: int) -> int:
     return max(1, min(100, math.ceil(runs / (20 * max(1, slots)))))
 
 
+def _check_writable(folder: Path) -> None:
+    """Raise CampaignError unless files can be written in ``folder`` (made if need be).
+
+    Probed, not inferred from permission bits (root passes those, and a folder under /proc
+    still cannot be made). Nothing is left behind: the folder itself is made only once the
+    campaign starts.
+    """
+    import tempfile
+
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise CampaignError(f"{folder}: {existing} is not a folder; choose another --out")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".eltrack-write-test-", dir=existing))
+    except OSError as exc:
+        raise CampaignError(
+            f"{folder}: cannot write there ({exc.strerror or exc}); choose another --out"
+        ) from None
+
+
 def check_folder(folder: str | Path, campaign: Campaign) -> bool:
     """Check that ``folder`` can hold ``campaign``; True when it already does (a resume).
 
@@ -762,9 +787,10 @@ def check_folder(folder: str | Path, campaign: Campaign) -> bool:
     ------
     CampaignError
         The folder holds another campaign (the message names what differs), or it exists,
-        is not empty and holds no campaign.
+        is not empty and holds no campaign, or it cannot be written (or created).
     """
     folder = Path(folder)
+    _check_writable(folder)
     manifest = folder / "campaign.json"
     mine = campaign.fingerprint()
     if manifest.is_file():
@@ -1097,7 +1123,17 @@ def run_campaign(
     try:
         if client is None:
             if scheduler is not None:
-                client = Client(scheduler, timeout="30s")
+                before = dask.config.get("scheduler", None)
+                try:
+                    client = Client(scheduler, timeout="30s")
+                except BaseException as exc:
+                    # The client names itself dask's scheduler before it connects and leaves
+                    # it so when it fails: every later dask computation in this process would
+                    # then ask for a client that does not exist.
+                    dask.config.set(scheduler=before)
+                    if isinstance(exc, ValueError):  # an address distributed cannot parse
+                        raise CampaignError(f"scheduler {scheduler}: {exc}") from None
+                    raise
             else:
                 n_workers = workers or cores
                 config = {

@@ -59,6 +59,14 @@ def _fail(message: str) -> typer.Exit:
     return typer.Exit(EXIT_BAD_INPUT)
 
 
+def _figures_written(paths: list[Path]) -> str:
+    # A run that stopped before its first sample has nothing to draw: say so, rather than
+    # name figures that are not there.
+    if not paths:
+        return "no figures (no run has a sample to draw)"
+    return f"{len({p.stem for p in paths})} figures (PNG and SVG)"
+
+
 def _writable_folder(out: Path) -> None:
     """Fail before simulating, not after, when the output folder cannot be written."""
     try:
@@ -72,6 +80,7 @@ def _writable_folder(out: Path) -> None:
 
 def _execute(scenario: Scenario, out: Path) -> None:
     from .experiment import run_scenario
+    from .plots import save_paper_figures
     from .report import metrics_table, write_run
     from .scenario import ScenarioError
 
@@ -103,11 +112,12 @@ def _execute(scenario: Scenario, out: Path) -> None:
 
         ds = run_scenario(scenario, progress=update)
         progress.update(task, description="writing results")
-        metrics = write_run(ds, out)
+        metrics = write_run(ds, out, figures=False)
+        drawn = save_paper_figures(ds, out)
     total = time.perf_counter() - start
     console.print(metrics_table(metrics, title=f"{scenario.name}: metrics"))
     console.print(
-        f"wrote {out}/results.nc, metrics.json and figures  "
+        f"wrote {out}/results.nc, metrics.json and {_figures_written(drawn)}  "
         f"(simulation {metrics['sim_wall_s']:.2f} s for {metrics['n_steps']} steps, "
         f"compile {ds.attrs['compile_s']:.1f} s, total {total:.1f} s)",
         highlight=False,
@@ -262,9 +272,13 @@ def compare(
 
         result = run_comparison(sc, names, progress=update)
         progress.update(task, description="writing results")
-        result.write(folder)
+        written = result.write(folder)
     console.print(result.table())
-    console.print(f"wrote {folder}/comparison.csv, comparison.md and figures", highlight=False)
+    console.print(
+        f"wrote {folder}/comparison.csv, comparison.md, comparison.json and "
+        f"{_figures_written([p for p in written if p.suffix in ('.png', '.svg')])}",
+        highlight=False,
+    )
 
 
 @app.command()

@@ -186,19 +186,23 @@ _ESTIMATES = tuple(m for m in METRIC_NAMES if m not in _TRACKING)
 
 
 def parse_controller_names(text: str | Sequence[str] | None) -> list[str]:
-    """Controller names from ``"a,b,c"`` (or a list); every known controller when empty.
+    """Controller names from ``"a,b,c"`` (or a list); every known controller for ``None``.
 
     Raises
     ------
     ScenarioError
-        An unknown name (the message lists the known ones).
+        An unknown name, or a text that names none (``","``, ``""``); the message lists the
+        known ones.
     """
     if text is None:
         return list(CONTROLLERS)
     items = text.split(",") if isinstance(text, str) else list(text)
     names = [s.strip() for s in items if s.strip()]
     if not names:
-        return list(CONTROLLERS)
+        raise ScenarioError(
+            f"--controllers: names no controller (known: {', '.join(CONTROLLERS)}; "
+            "leave the option out for all of them)"
+        )
     unknown = [s for s in names if s not in CONTROLLERS]
     if unknown:
         raise ScenarioError(

@@ -49,6 +49,9 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+MAX_STEPS = 1e12
+"""Most RK4 steps a scenario may ask for (horizon / dt)."""
+
 __all__ = [
     "Scenario",
     "ScenarioError",
@@ -404,7 +407,7 @@ class RBFConfig(_Section):
     position_box: list[float] = [-10.0, 10.0]
     velocity_box: list[float] = [-2.0, 2.0]
     width: float = Field(3.0, gt=0)
-    seed: int = 0
+    seed: int = Field(0, ge=0)
 
     @field_validator("position_box", "velocity_box")
     @classmethod
@@ -615,6 +618,13 @@ class Scenario(_Section):
                 f"reference: has {reference.n} coordinates, the plant has {plant.n}"
             )
         steps = self.simulation.horizon / self.simulation.dt
+        # Step indices are int64 in the kernels, and a float's integer part is exact up to
+        # 2^53: far beyond any run (10^12 steps are days at a microsecond each).
+        if not steps <= MAX_STEPS:
+            raise ScenarioError(
+                f"simulation.horizon: {self.simulation.horizon} s at simulation.dt = "
+                f"{self.simulation.dt} s is {steps:.3g} steps; at most {MAX_STEPS:.0e}"
+            )
         if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
             raise ScenarioError(
                 f"simulation.horizon: {self.simulation.horizon} is not a positive multiple "
@@ -706,6 +716,12 @@ def _set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
     parts = key.split(".")
     if not all(parts):
         raise ScenarioError(f"--set {key}: malformed key")
+    if "[" in key:
+        name = key.split("[")[0]
+        raise ScenarioError(
+            f"--set {key}: a list is set whole (--set '{name}=[...]'); an [index] is for a "
+            "campaign's [[vary]] keys"
+        )
     node = data
     for part in parts[:-1]:
         child = node.get(part)
@@ -785,10 +801,13 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None) -
     """
     path = Path(source)
     if path.suffix == ".toml" or path.exists():
+        if path.is_dir():
+            raise ScenarioError(f"{path}: is a folder, not a scenario file")
         if not path.is_file():
             raise ScenarioError(f"{path}: file not found")
         text = path.read_text()
         label = str(path)
+        default_name = path.stem
     else:
         entry = resources.files("eltrack") / "scenarios" / f"{source}.toml"
         if not entry.is_file():
@@ -796,9 +815,12 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None) -
             raise ScenarioError(f"{source}: no such file or built-in scenario (built-in: {names})")
         text = entry.read_text()
         label = f"{source} (built-in)"
+        default_name = source
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{label}: malformed TOML: {exc}") from None
+    # A file without a name is named for itself (its default output folder, its titles).
+    data.setdefault("name", default_name)
     _apply_overrides(data, overrides or {})
     return _validate(data, label)

@@ -53,6 +53,13 @@ THEOREM_COLUMNS = (
 """Columns of :func:`theorem_check`: the steady-state |z| against the bound of eq. (27)."""
 
 
+def _word(word: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {word}")["v"]
+    except tomllib.TOMLDecodeError:
+        return word
+
+
 def parse_values(text: str) -> list[Any]:
     """Values of ``--values``: ``0.1,0.2``, ``true,false``, ``[5, 0, 1],[6, 0, 1]`` or words.
 
@@ -70,7 +77,9 @@ def parse_values(text: str) -> list[Any]:
     try:
         values = tomllib.loads(f"v = [{text}]")["v"]
     except tomllib.TOMLDecodeError:
-        values = [s.strip() for s in text.split(",") if s.strip()]
+        # Each word on its own: the numbers stay numbers, so an error names the word at
+        # fault (with every word a string, the first value was blamed).
+        values = [_word(s.strip()) for s in text.split(",") if s.strip()]
     if not values:
         raise ScenarioError("--values: needs at least one value")
     return values
