@@ -228,6 +228,16 @@ def test_bad_toml_and_bad_command_line_exit_2(tmp_path):
         app, ["campaign", str(spec), "--out", str(tmp_path / "o"), "--set", "plant.mass_factor=1"]
     )
     assert result.exit_code == 2 and "varies this key" in result.output
+    for option, message in [
+        ("--workers", "--workers 0: must be at least 1"),
+        ("--runs", "--runs 0: needs at least one run"),
+        ("--chunk-size", "--chunk-size 0: must be at least 1"),
+        ("--threads", "--threads 0: must be at least 1"),
+    ]:
+        result = CliRunner().invoke(
+            app, ["campaign", str(spec), "--out", str(tmp_path / "o"), option, "0"]
+        )
+        assert result.exit_code == 2 and result.output.strip() == f"error: {message}"
 
 
 def test_a_ctrl_c_while_the_spec_is_read_says_nothing_ran(tmp_path, monkeypatch):

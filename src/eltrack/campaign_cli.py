@@ -106,6 +106,14 @@ def run_campaign_command(
 
     if workers is not None and scheduler is not None:
         return fail("--workers sizes the local cluster; with --scheduler the cluster is yours")
+    # Checked here rather than by the option parser, whose message takes a usage block.
+    for option, value in (
+        ("--workers", workers),
+        ("--chunk-size", chunk_size),
+        ("--threads", threads),
+    ):
+        if value is not None and value < 1:
+            return fail(f"{option} {value}: must be at least 1")
     try:
         campaign = load_campaign(spec, runs, parse_overrides(set_))
         resuming = check_folder(out, campaign)

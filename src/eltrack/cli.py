@@ -174,25 +174,23 @@ def scenarios() -> None:
 def campaign(
     spec: Annotated[Path, typer.Argument(help="The campaign spec (TOML).")],
     out: Annotated[Path, typer.Option(help="Campaign folder; rerun the command to resume.")],
-    runs: Annotated[
-        int | None, typer.Option(min=1, help="Override the spec's number of runs.")
-    ] = None,
+    runs: Annotated[int | None, typer.Option(help="Override the spec's number of runs.")] = None,
     set_: Annotated[
         list[str] | None,
         typer.Option("--set", help="Override a base-scenario value: KEY=VALUE (repeatable)."),
     ] = None,
     workers: Annotated[
-        int | None, typer.Option(min=1, help="Local worker processes (default: one per core).")
+        int | None, typer.Option(help="Local worker processes (default: one per core).")
     ] = None,
     scheduler: Annotated[
         str | None, typer.Option(help="Address of a running Dask scheduler (tcp://host:8786).")
     ] = None,
     chunk_size: Annotated[
-        int | None, typer.Option(min=1, help="Largest number of runs per chunk.")
+        int | None, typer.Option(help="Largest number of runs per chunk.")
     ] = None,
     threads: Annotated[
         int | None,
-        typer.Option(min=1, help="Numba threads per chunk (default: cores / local workers)."),
+        typer.Option(help="Numba threads per chunk (default: cores / local workers)."),
     ] = None,
 ) -> None:
     """Run a campaign of many runs (Monte Carlo, sweeps) on Dask; resumable."""
