@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from eltrack import load_scenario, ranb_controller, simulate
-from eltrack.controllers.base import LOOP_GAIN, MONITORS, NONFINITE_STATE, OK
+from eltrack.controllers.base import LOOP_GAIN, MONITORS, NONFINITE_CONTROL, NONFINITE_STATE, OK
 from eltrack.controllers.computed_torque import computed_torque_controller
 from eltrack.plants.el import el_plant
 from eltrack.plants.usv import usv_rhs
@@ -228,6 +228,16 @@ def test_divergence_stops_with_a_reason(plant, reference, controller):
     assert ds.attrs["stop_time"] < 50.0
     assert ds.attrs["status"].startswith("stopped at t = ")
     assert np.all(np.isfinite(ds.eta.values))
+
+
+def test_a_control_that_is_not_finite_is_reported_with_its_value():
+    # K2 = 1e308: the law's first force overflows at t = 0.
+    sc = load_scenario("paper_usv", {"controller.K2": 1e308, "simulation.horizon": 0.1})
+    ds = simulate(*sc.build(), dt=1e-3, horizon=0.1)
+    assert ds.attrs["status_code"] == NONFINITE_CONTROL
+    assert ds.attrs["stop_time"] == 0.0
+    assert not np.isfinite(ds.attrs["fault_value"])
+    assert ds.attrs["status"].endswith(f"(value {ds.attrs['fault_value']})")
 
 
 def test_monitor_layout_is_stable():

@@ -409,6 +409,8 @@ def _advance_template(
             for i in range(N):
                 if not np.isfinite(aux[i]):
                     status = NONFINITE_CONTROL
+                    # The offending value is what the status reports (it was left at 0).
+                    aux[FAULT] = aux[i]
                     break
         if status != 0:
             fault = aux[FAULT]
