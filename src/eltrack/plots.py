@@ -71,19 +71,30 @@ def _sigma(ds: xr.Dataset) -> float | None:
 def plot_trajectory(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     """Fig. 1: the path in the plane of the first two coordinates, with the reference.
 
-    For a ship that is the x-y plane; for an arm, the first two joint angles.
+    For a ship that is the x-y plane; for an arm, the first two joint angles; for a plant
+    with one coordinate, the plane of that coordinate and its rate (a phase portrait).
     """
     fig, ax = subplots(figsize=(5.5, 5.0), constrained_layout=True)
-    c0, c1 = (str(c) for c in ds.coord.values[:2])
-    ax.plot(
-        ds.p_d.sel(coord=c0), ds.p_d.sel(coord=c1), "--", color="0.3", lw=1.5, label="reference"
-    )
-    ax.plot(ds.p.sel(coord=c0), ds.p.sel(coord=c1), color="C0", lw=1.2, label="actual")
-    ax.plot(ds.p.sel(coord=c0)[0], ds.p.sel(coord=c1)[0], "o", color="C3", label="start")
-    units = list(ds.p.attrs.get("units", ["", ""]))
-    ax.set_xlabel(f"{c0} [{units[0]}]")
-    ax.set_ylabel(f"{c1} [{units[1]}]")
-    ax.set_aspect("equal", adjustable="datalim")
+    c0 = str(ds.coord.values[0])
+    units = list(ds.p.attrs.get("units", [""] * ds.sizes["coord"]))
+    if ds.sizes["coord"] >= 2:
+        c1 = str(ds.coord.values[1])
+        x, y = ds.p.sel(coord=c0), ds.p.sel(coord=c1)
+        xd, yd = ds.p_d.sel(coord=c0), ds.p_d.sel(coord=c1)
+        labels = (f"{c0} [{units[0]}]", f"{c1} [{units[1]}]")
+    else:
+        x, y = ds.p.sel(coord=c0), ds.v.sel(coord=c0)
+        xd, yd = ds.p_d.sel(coord=c0), ds.p_d_dot.sel(coord=c0)
+        rate = list(ds.v.attrs.get("units", [""]))[0]
+        labels = (f"{c0} [{units[0]}]", f"d{c0}/dt [{rate}]")
+    ax.plot(xd, yd, "--", color="0.3", lw=1.5, label="reference")
+    ax.plot(x, y, color="C0", lw=1.2, label="actual")
+    ax.plot(x[0], y[0], "o", color="C3", label="start")
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    if ds.sizes["coord"] >= 2:
+        # Same units on both axes only for the first two coordinates.
+        ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="best")
     ax.set_title("Trajectory tracking")
     return fig, np.array([ax])

@@ -1,0 +1,39 @@
+"""The figures: what they draw, for any number of coordinates."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eltrack import load_scenario, run_scenario
+from eltrack.plots import plot_trajectory
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    return run_scenario(load_scenario("paper_usv", {"simulation.horizon": 1.0}))
+
+
+def _curves(ax):
+    return {line.get_label(): np.asarray(line.get_xydata()) for line in ax.get_lines()}
+
+
+def test_the_trajectory_is_the_plane_of_the_first_two_coordinates(short_run):
+    ds = short_run
+    (ax,) = plot_trajectory(ds)[1]
+    curves = _curves(ax)
+    np.testing.assert_array_equal(curves["actual"][:, 0], ds.p.isel(coord=0).values)
+    np.testing.assert_array_equal(curves["actual"][:, 1], ds.p.isel(coord=1).values)
+    np.testing.assert_array_equal(curves["reference"][:, 1], ds.p_d.isel(coord=1).values)
+
+
+def test_with_one_coordinate_the_trajectory_is_its_phase_portrait(short_run):
+    # A plant with one coordinate (a pendulum, a single joint) has no plane of two
+    # coordinates: the figure shows the coordinate against its rate.
+    one = short_run.isel(coord=[2])
+    (ax,) = plot_trajectory(one)[1]
+    curves = _curves(ax)
+    np.testing.assert_array_equal(curves["actual"][:, 0], one.p.isel(coord=0).values)
+    np.testing.assert_array_equal(curves["actual"][:, 1], one.v.isel(coord=0).values)
+    np.testing.assert_array_equal(curves["reference"][:, 1], one.p_d_dot.isel(coord=0).values)
+    assert ax.get_ylabel().startswith(f"d{one.coord.values[0]}/dt")
