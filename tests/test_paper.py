@@ -56,3 +56,13 @@ def test_control_is_free_of_chattering(paper_metrics):
     tv_d = np.abs(np.diff(d, axis=1)).sum(axis=1) / 80.0
     tv = np.array(paper_metrics["tv_tau_per_s"])
     assert np.all(np.abs(tv - tv_d) <= 0.1 * tv_d + 0.01), (tv, tv_d)
+
+
+def test_metrics_refuse_a_result_cut_in_time(paper_run, paper_metrics):
+    # The metrics are the whole run's (per-step sums): a slice must not pass for them, while
+    # a thinned copy that still spans the run gives the same.
+    from eltrack.plots import thin
+
+    with pytest.raises(ValueError, match=r"holds t = 0 \.\. 50 s of a run of 0 \.\. 100 s"):
+        compute_metrics(paper_run.sel(time=slice(0.0, 50.0)))
+    assert compute_metrics(thin(paper_run, 1001)) == paper_metrics

@@ -151,8 +151,29 @@ def run_metrics(run: Any) -> dict[str, Any]:
 
 
 def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
-    """Metrics of a result Dataset, plus ``status``, ``n_steps`` and ``sim_wall_s``."""
+    """Metrics of a result Dataset, plus ``status``, ``n_steps`` and ``sim_wall_s``.
+
+    The metrics are those of the whole run, from sums the kernel accumulates over every RK4
+    step (notes §7; the stored samples are decimated), which the Dataset carries in its
+    attributes: they are not recomputed from the Dataset's variables, so a Dataset whose
+    variables were changed still gives its run's metrics.
+
+    Raises
+    ------
+    ValueError
+        The Dataset was cut in time (it no longer spans its run): its metrics would not be
+        those of what it holds.
+    """
     attrs = ds.attrs
+    if "time" in ds.coords and ds.sizes.get("time", 0):
+        first, last = float(ds["time"].values[0]), float(ds["time"].values[-1])
+        stop, half = float(attrs["stop_time"]), 0.5 * float(attrs["dt"])
+        if abs(first) > half or abs(last - stop) > half:
+            raise ValueError(
+                f"compute_metrics: the Dataset holds t = {first:g} .. {last:g} s of a run of "
+                f"0 .. {stop:g} s; its metrics are the whole run's (summed over every step "
+                "as it ran), so compute them on the whole result"
+            )
     metrics = metrics_from_accumulators(
         np.asarray(attrs["accumulators"]),
         int(attrs["n_actuators"]),
