@@ -71,27 +71,52 @@ def make_dataset(
         )
         offset += size
     ref = aux[:, layout.ref].reshape(len(time), 3, n)
+    acc_units = tuple(f"{u}/s^2" for u in coord_units)
     data["p_d"] = (("time", "coord"), ref[:, 0], {"long_name": "reference", "units": coord_units})
-    data["p_d_dot"] = (("time", "coord"), ref[:, 1], {"long_name": "reference rate"})
-    data["p_d_ddot"] = (("time", "coord"), ref[:, 2], {"long_name": "reference acceleration"})
+    data["p_d_dot"] = (
+        ("time", "coord"),
+        ref[:, 1],
+        {"long_name": "reference rate", "units": vel_units},
+    )
+    data["p_d_ddot"] = (
+        ("time", "coord"),
+        ref[:, 2],
+        {"long_name": "reference acceleration", "units": acc_units},
+    )
     data["tau"] = (
         ("time", "coord"),
         aux[:, layout.tau],
-        {"long_name": "generalized force of the law (eq. 16)"},
+        {
+            "long_name": "generalized force of the law (eq. 16)",
+            # The force conjugate to each coordinate: N along a length, N m about an angle;
+            # left blank for a coordinate of another unit.
+            "units": tuple({"m": "N", "rad": "N m"}.get(u, "") for u in coord_units),
+        },
     )
     data["tau_actuator"] = (
         ("time", "actuator"),
         aux[:, layout.u],
         {"long_name": "applied actuator force", "units": plant.actuator_units},
     )
-    data["z1"] = (("time", "coord"), aux[:, layout.z1], {"long_name": "tracking error (eq. 8)"})
+    data["z1"] = (
+        ("time", "coord"),
+        aux[:, layout.z1],
+        {"long_name": "tracking error (eq. 8)", "units": coord_units},
+    )
     data["z2"] = (
         ("time", "coord"),
         aux[:, layout.z2],
-        {"long_name": "the controller's velocity error (eq. 14 for the paper's law)"},
+        {
+            "long_name": "the controller's velocity error (eq. 14 for the paper's law)",
+            "units": vel_units,
+        },
     )
     mons = aux[:, layout.monitors]
-    data["loop_gain"] = (("time",), mons[:, MONITORS.index("loop_gain")], {"long_name": "|f|"})
+    data["loop_gain"] = (
+        ("time",),
+        mons[:, MONITORS.index("loop_gain")],
+        {"long_name": "|f|", "units": "1"},
+    )
     data["adapting"] = (
         ("time",),
         mons[:, MONITORS.index("adapting")],
@@ -104,11 +129,10 @@ def make_dataset(
     )
     for name, block in controller.unpack_state(y[:, nx:]).items():
         spec = next(b for b in controller.state_blocks if b.name == name)
-        data[name] = (
-            ("time", *spec.dims),
-            block,
-            {"long_name": spec.long_name, "units": spec.units},
-        )
+        attrs = {"long_name": spec.long_name}
+        if spec.units is not None:
+            attrs["units"] = spec.units
+        data[name] = (("time", *spec.dims), block, attrs)
     for key, (dims, arr, attrs) in list(data.items()):
         attrs = {k: (list(val) if isinstance(val, tuple) else val) for k, val in attrs.items()}
         data[key] = (dims, arr, attrs)

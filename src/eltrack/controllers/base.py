@@ -78,7 +78,7 @@ class StateBlock:
     shape: tuple[int, ...]
     dims: tuple[str, ...]
     long_name: str
-    units: str = "1"
+    units: str | None = "1"  # None: no single unit fits the block (its long_name says why)
 
 
 @njit(cache=True, inline="always")

@@ -348,7 +348,15 @@ def ranb_controller(
     state0 = np.concatenate([C1_0.ravel(), C2_0.ravel(), W0, [lambda_tau_init, lambda_d_init]])
     blocks = (
         StateBlock("C1_hat", (n, n), ("row", "col"), "estimate of C1 (eq. 17)", "1/s"),
-        StateBlock("C2_hat", (n, n), ("row", "col"), "estimate of C2 (eq. 18)", "1/kg"),
+        # Ĉ2 estimates the inverse inertia: entry (i, j) is in units of p_i/s^2 per unit of
+        # tau_j (1/kg, 1/(kg m^2) or mixed for the ship), so no one unit fits the block.
+        StateBlock(
+            "C2_hat",
+            (n, n),
+            ("row", "col"),
+            "estimate of C2 (eq. 18), the inverse inertia: p_i/s^2 per unit of tau_j",
+            None,
+        ),
         StateBlock("W_hat", (q,), ("node",), "RBF weight estimate (eq. 19)"),
         StateBlock("lambda_tau", (), (), "robust input gain estimate (eq. 20)"),
         StateBlock("lambda_d", (), (), "robust disturbance gain estimate (eq. 21)"),
