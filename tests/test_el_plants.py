@@ -305,6 +305,8 @@ def test_bad_user_models_are_named(inertia, coriolis, gravity, message):
 def test_bad_plant_settings_are_named():
     with pytest.raises(ValueError, match="mass_factor must be positive"):
         el_plant(_unit, _zero_v, _zero_g, [0.0, 0.0], mass_factor=0.0)
+    with pytest.raises(ValueError, match="gravity_factor must be non-negative"):
+        el_plant(_unit, _zero_v, _zero_g, [0.0, 0.0], gravity_factor=-1.0)
     with pytest.raises(ValueError, match="initial_velocity: has 3 entries"):
         el_plant(_unit, _zero_v, _zero_g, [0.0, 0.0], [0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="disturbance.sin_amplitude: has 1 entries"):

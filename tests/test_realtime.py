@@ -53,6 +53,8 @@ def test_bad_measurements_are_named(controller, reference):
         stepper.step(0.0, [np.nan, 0.0, 0.0], [0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="v must have shape"):
         stepper.step(0.0, [5.0, 0.0, 0.0], [0.0, 0.0])
+    with pytest.raises(ValueError, match="t is not finite"):
+        stepper.step(float("nan"), [5.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="dt must be positive"):
         ControllerStepper(controller, reference, dt=0.0)
 

@@ -104,3 +104,17 @@ def test_earth_frame_inertia_spd_and_passivity(plant, rng):
 def test_mass_factor_must_be_positive(bad):
     with pytest.raises(ValueError, match="mass_factor"):
         usv_plant(mass_factor=bad)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"coriolis_factor": -1.0}, "coriolis_factor must be non-negative"),
+        ({"damping_factor": -0.5}, "damping_factor must be non-negative"),
+        ({"initial_eta": (float("nan"), 0.0, 1.0)}, "initial_eta: must be three finite numbers"),
+        ({"initial_nu": (0.0, 0.0)}, "initial_nu: must be three finite numbers"),
+    ],
+)
+def test_bad_ship_settings_are_named_at_once(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        usv_plant(**kwargs)

@@ -127,11 +127,13 @@ class ControllerStepper:
         Raises
         ------
         ValueError
-            A measurement of the wrong shape or not finite.
+            A measurement of the wrong shape or not finite, or a time that is not finite.
         ControllerStoppedError
             The law cannot produce a bounded force here; the estimates are left unchanged.
         """
         n = self.controller.n
+        if not np.isfinite(t):
+            raise ValueError(f"t is not finite: {t}")
         p = np.ascontiguousarray(p, dtype=np.float64)
         v = np.ascontiguousarray(v, dtype=np.float64)
         for name, arr in (("p", p), ("v", v)):

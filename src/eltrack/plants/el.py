@@ -619,6 +619,9 @@ def _factors(mass_factor: float, coriolis_factor: float, gravity_factor: float) 
     ):
         if not np.isfinite(value):
             raise ValueError(f"{label} must be finite, got {value}")
+        # As the scenario files have it: a factor scales a physical term, it does not flip it.
+        if value < 0.0:
+            raise ValueError(f"{label} must be non-negative, got {value}")
     if not mass_factor > 0.0:
         raise ValueError(
             f"mass_factor must be positive (the inertia must stay positive definite), "

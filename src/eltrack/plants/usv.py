@@ -371,8 +371,15 @@ def usv_plant(
     ):
         if not np.isfinite(value):
             raise ValueError(f"{label} must be finite")
+        # As the scenario files have it: a factor scales a physical term, it does not flip it.
+        if value < 0.0:
+            raise ValueError(f"{label} must be non-negative, got {value}")
     if mass_factor <= 0.0:
         raise ValueError("mass_factor must be positive (the inertia must stay positive definite)")
+    for label, value in (("initial_eta", initial_eta), ("initial_nu", initial_nu)):
+        arr = np.asarray(value, float)
+        if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"{label}: must be three finite numbers, got {value}")
     dist = np.concatenate(
         [
             np.asarray(disturbance_offset, float),
