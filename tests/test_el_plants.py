@@ -245,6 +245,41 @@ def test_example_runs_compiled_and_numpy_with_the_same_result():
     assert z1[compiled.time.values >= 2.0].max() < 2 * 0.05 / 10.0
 
 
+def test_a_model_that_raises_keeps_the_run_before_it():
+    # A user's numpy gravity model fails part-way (an interpolation table left behind, say):
+    # the run stops with the exception in its status and keeps what came before, exactly as
+    # the same run without the failure had it.
+    from eltrack import RBFNetwork, compute_metrics, ranb_controller, simulate
+    from eltrack.controllers.base import MODEL_RAISED
+
+    module = load_user_module(str(EXAMPLE))
+    calls = {"n": 0, "limit": None}
+
+    def gravity(p):
+        calls["n"] += 1
+        if calls["limit"] is not None and calls["n"] > calls["limit"]:
+            raise RuntimeError("gravity table ends at r = 0.9 m")
+        return module.gravity(p)
+
+    plant = el_plant(module.inertia, module.coriolis, gravity, initial_position=[0.3, 0.8])
+    reference = sinusoid_reference(**module.REFERENCE)
+    network = RBFNetwork.uniform_box(20, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
+    controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05, Gamma_W=10.0,
+                                 C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
+    whole = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
+    assert whole.attrs["status"] == "ok"
+    calls.update(n=0, limit=int(0.6 * calls["n"]))
+    cut = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
+    assert cut.attrs["status_code"] == MODEL_RAISED
+    assert "the plant's model raised: RuntimeError: gravity table ends" in cut.attrs["status"]
+    # Kept: every sample before the stretch of steps in which it raised (a fiftieth of the run).
+    assert 1.0 < cut.attrs["stop_time"] < 1.3 and cut.time.values[-1] <= cut.attrs["stop_time"]
+    kept = whole.sel(time=cut.time)
+    for name in ("p", "v", "tau", "C2_hat", "W_hat"):
+        np.testing.assert_array_equal(cut[name].values, kept[name].values)
+    assert compute_metrics(cut)["rms_z1"] is not None
+
+
 def test_compiled_plant_needs_jitted_functions():
     def D(p):
         return np.eye(1)

@@ -167,8 +167,11 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
     attrs = ds.attrs
     if "time" in ds.coords and ds.sizes.get("time", 0):
         first, last = float(ds["time"].values[0]), float(ds["time"].values[-1])
-        stop, half = float(attrs["stop_time"]), 0.5 * float(attrs["dt"])
-        if abs(first) > half or abs(last - stop) > half:
+        stop, dt = float(attrs["stop_time"]), float(attrs["dt"])
+        # The samples are every record_every-th step: the last may precede the run's end by
+        # up to that stride (a horizon that is not a multiple of it, a stop between records).
+        lag = int(attrs.get("record_every", 1)) * dt
+        if abs(first) > 0.5 * dt or not stop - lag - 0.5 * dt <= last <= stop + 0.5 * dt:
             raise ValueError(
                 f"compute_metrics: the Dataset holds t = {first:g} .. {last:g} s of a run of "
                 f"0 .. {stop:g} s; its metrics are the whole run's (summed over every step "

@@ -31,11 +31,14 @@ if TYPE_CHECKING:
 __all__ = ["make_dataset", "save_dataset", "load_dataset", "status_text"]
 
 
-def status_text(code: int, stop_time: float, fault_value: float) -> str:
-    """Human-readable status: ``"ok"`` or what stopped the run, when, and the offending value."""
+def status_text(code: int, stop_time: float, fault_value: float, error: str = "") -> str:
+    """Human-readable status: ``"ok"`` or what stopped the run, when, and the offending value
+    (or, for a model that raised, its exception)."""
     if code == OK:
         return "ok"
     what = STATUS_MESSAGES.get(code, f"status {code}")
+    if error:
+        return f"stopped at t = {stop_time:.6g} s: {what}: {error}"
     return f"stopped at t = {stop_time:.6g} s: {what} (value {fault_value:.6g})"
 
 
@@ -149,7 +152,7 @@ def make_dataset(
             )
     stop_time = (raw.k_done - 1) * raw.dt if raw.status != OK else raw.n_steps * raw.dt
     attrs = {
-        "status": status_text(raw.status, max(stop_time, 0.0), raw.fault_value),
+        "status": status_text(raw.status, max(stop_time, 0.0), raw.fault_value, raw.error),
         "status_code": raw.status,
         "stop_time": float(max(stop_time, 0.0)),
         "fault_value": float(raw.fault_value),

@@ -47,6 +47,9 @@ SINGULAR_C2 = 1
 LOOP_GAIN = 2
 NONFINITE_STATE = 3
 NONFINITE_CONTROL = 4
+# Set outside the kernels: a plant's Python code (an objmode user model) raised. The run keeps
+# what came before the stretch of steps in which it did (eltrack.sim.simulate.run_loop).
+MODEL_RAISED = 5
 
 STATUS_MESSAGES = {
     OK: "ok",
@@ -54,6 +57,7 @@ STATUS_MESSAGES = {
     LOOP_GAIN: "loop gain |f| >= 1",
     NONFINITE_STATE: "state not finite",
     NONFINITE_CONTROL: "control not finite",
+    MODEL_RAISED: "the plant's model raised",
 }
 
 MONITORS = (

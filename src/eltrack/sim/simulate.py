@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import xarray as xr
 
-from ..controllers.base import OK, Controller
+from ..controllers.base import MODEL_RAISED, OK, Controller
 from ..plants.base import Plant
 from ..references import Reference
 from ..result import make_dataset
@@ -36,6 +36,7 @@ class RawRun:
     late_start_requested: float
     sim_wall_s: float
     compile_s: float
+    error: str = ""  # with MODEL_RAISED: the exception, as its type and message
 
 
 # Refuse a recording larger than this up front rather than fail inside numpy's allocator.
@@ -106,12 +107,22 @@ def run_loop(
     k = 0
     status = OK
     wall = 0.0
+    error = ""
     while k < total:
         k_stop = min(total, k + chunk)
+        # What the run was at the start of this stretch: kept if a plant's Python code raises
+        # inside it (the compiled loop unwinds mid-step, so the stretch itself is lost).
+        y_start, acc_start = y.copy(), acc.copy()
         start = _time.perf_counter()
-        status, k_next = loop.advance(
-            y, k, k_stop, n_steps, dt, record_every, t_late, args, work, rec_y, rec_aux, acc
-        )
+        try:
+            status, k_next = loop.advance(
+                y, k, k_stop, n_steps, dt, record_every, t_late, args, work, rec_y, rec_aux, acc
+            )
+        except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
+            wall += _time.perf_counter() - start
+            y[:], acc[:] = y_start, acc_start
+            status, error = MODEL_RAISED, f"{type(exc).__name__}: {exc}"
+            break
         wall += _time.perf_counter() - start
         k = k_next
         if progress is not None:
@@ -121,10 +132,10 @@ def run_loop(
     n_valid = 0 if k == 0 else (k - 1) // record_every + 1
     times = np.arange(n_valid) * record_every * dt
     last = k - 1
-    if status != OK and k > 0 and last % record_every != 0:
+    if status not in (OK, MODEL_RAISED) and k > 0 and last % record_every != 0:
         n_valid += 1
         times = np.append(times, last * dt)
-    fault = float(aux[loop.layout.fault]) if status != OK else 0.0
+    fault = float(aux[loop.layout.fault]) if status not in (OK, MODEL_RAISED) else 0.0
     return RawRun(
         time=times,
         y=rec_y[:n_valid],
@@ -140,6 +151,7 @@ def run_loop(
         late_start_requested=float(late_start),
         sim_wall_s=wall,
         compile_s=compile_s,
+        error=error,
     )
 
 
