@@ -266,3 +266,13 @@ def test_guarded_law_runs_where_the_faithful_law_stops(plant, reference, network
     assert faithful.attrs["status_code"] == LOOP_GAIN
     assert guarded.attrs["status"] == "ok"
     assert np.max(guarded.loop_gain.values) <= 0.9 + 1e-12
+
+
+def test_the_step_count_rule_is_the_simulators_own():
+    from eltrack.sim.simulate import steps_for
+
+    assert steps_for(100.0, 1e-3) == 100_000
+    with pytest.raises(ValueError, match=r"is inf steps; at most 1e\+12"):
+        steps_for(1e308, 1e-3)
+    with pytest.raises(ValueError, match="horizon: 1.0005 is not a positive multiple of dt"):
+        steps_for(1.0005, 1e-3)

@@ -42,15 +42,12 @@ from .references import (
     figure_eight_reference,
     sinusoid_reference,
 )
-from .sim.simulate import MAX_RECORD_BYTES
+from .sim.simulate import MAX_RECORD_BYTES, steps_for
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
-
-MAX_STEPS = 1e12
-"""Most RK4 steps a scenario may ask for (horizon / dt)."""
 
 __all__ = [
     "Scenario",
@@ -617,21 +614,13 @@ class Scenario(_Section):
             raise ScenarioError(
                 f"reference: has {reference.n} coordinates, the plant has {plant.n}"
             )
-        steps = self.simulation.horizon / self.simulation.dt
-        # Step indices are int64 in the kernels, and a float's integer part is exact up to
-        # 2^53: far beyond any run (10^12 steps are days at a microsecond each).
-        if not steps <= MAX_STEPS:
-            raise ScenarioError(
-                f"simulation.horizon: {self.simulation.horizon} s at simulation.dt = "
-                f"{self.simulation.dt} s is {steps:.3g} steps; at most {MAX_STEPS:.0e}"
-            )
-        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps) or round(steps) < 1:
-            raise ScenarioError(
-                f"simulation.horizon: {self.simulation.horizon} is not a positive multiple "
-                f"of simulation.dt = {self.simulation.dt}"
-            )
+        try:
+            # The simulator's own rule (dt and horizon are positive by their fields).
+            steps = steps_for(self.simulation.horizon, self.simulation.dt)
+        except ValueError as exc:
+            raise ScenarioError(f"simulation.{exc}") from None
         n, nu = plant.n, plant.actuator_size
-        rows = round(steps) // self.simulation.record_every + 2
+        rows = steps // self.simulation.record_every + 2
         width = plant.state_size + controller.state_size + 6 * n + nu + 9
         if rows * width * 8 > MAX_RECORD_BYTES:
             raise ScenarioError(

@@ -43,16 +43,27 @@ class RawRun:
 MAX_RECORD_BYTES = 8 * 2**30
 
 
+MAX_STEPS = 1e12
+"""Most RK4 steps a run may take (horizon / dt)."""
+
+
 def steps_for(horizon: float, dt: float) -> int:
-    """Number of steps ``horizon / dt``; both positive, the ratio a whole number."""
+    """Number of steps ``horizon / dt``; both positive, the ratio a whole number of at most
+    :data:`MAX_STEPS`."""
     if not (np.isfinite(dt) and dt > 0.0):
         raise ValueError(f"dt must be positive, got {dt}")
     if not (np.isfinite(horizon) and horizon > 0.0):
         raise ValueError(f"horizon must be positive, got {horizon}")
     ratio = horizon / dt
+    # Step indices are int64 in the kernels, and a float's integer part is exact up to 2^53:
+    # far beyond any run (10^12 steps are days at a microsecond each).
+    if not ratio <= MAX_STEPS:
+        raise ValueError(
+            f"horizon: {horizon} s at dt = {dt} s is {ratio:.3g} steps; at most {MAX_STEPS:.0e}"
+        )
     n = round(ratio)
     if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
-        raise ValueError(f"horizon {horizon} is not a positive multiple of dt {dt}")
+        raise ValueError(f"horizon: {horizon} is not a positive multiple of dt = {dt}")
     return int(n)
 
 
