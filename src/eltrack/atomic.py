@@ -8,7 +8,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_path"]
+__all__ = ["atomic_path", "check_writable"]
 
 
 @contextmanager
@@ -35,3 +35,19 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         os.replace(tmp_path, path)
     finally:
         tmp_path.unlink(missing_ok=True)
+
+
+def check_writable(folder: str | Path) -> None:
+    """Raise OSError unless files can be written in ``folder``, which need not exist yet.
+
+    Probed, not inferred from permission bits (root passes those, and a folder under /proc
+    still cannot be made): a temporary folder is made, and removed, in ``folder`` or its
+    nearest existing parent. Nothing is left behind; ``folder`` itself is made by whatever
+    writes into it.
+    """
+    existing = Path(folder)
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise NotADirectoryError(f"{existing} is not a folder")
+    os.rmdir(tempfile.mkdtemp(prefix=".eltrack-write-test-", dir=existing))

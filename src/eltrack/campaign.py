@@ -36,7 +36,7 @@ import numpy as np
 import xarray as xr
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from .atomic import atomic_path
+from .atomic import atomic_path, check_writable
 from .forkserver import start_forkserver
 from .interrupts import held_interrupts, interrupts_outside_finalizers
 from .metrics import METRIC_NAMES, run_metrics
@@ -758,28 +758,6 @@ def default_chunk_size(runs: int, slots: int) -> int:
     return max(1, min(100, math.ceil(runs / (20 * max(1, slots)))))
 
 
-def _check_writable(folder: Path) -> None:
-    """Raise CampaignError unless files can be written in ``folder`` (made if need be).
-
-    Probed, not inferred from permission bits (root passes those, and a folder under /proc
-    still cannot be made). Nothing is left behind: the folder itself is made only once the
-    campaign starts.
-    """
-    import tempfile
-
-    existing = folder
-    while not existing.exists() and existing != existing.parent:
-        existing = existing.parent
-    if not existing.is_dir():
-        raise CampaignError(f"{folder}: {existing} is not a folder; choose another --out")
-    try:
-        os.rmdir(tempfile.mkdtemp(prefix=".eltrack-write-test-", dir=existing))
-    except OSError as exc:
-        raise CampaignError(
-            f"{folder}: cannot write there ({exc.strerror or exc}); choose another --out"
-        ) from None
-
-
 def check_folder(folder: str | Path, campaign: Campaign) -> bool:
     """Check that ``folder`` can hold ``campaign``; True when it already does (a resume).
 
@@ -790,7 +768,13 @@ def check_folder(folder: str | Path, campaign: Campaign) -> bool:
         is not empty and holds no campaign, or it cannot be written (or created).
     """
     folder = Path(folder)
-    _check_writable(folder)
+    try:
+        # Nothing is made here: the folder is, only once the campaign starts.
+        check_writable(folder)
+    except OSError as exc:
+        raise CampaignError(
+            f"{folder}: cannot write there ({exc.strerror or exc}); choose another --out"
+        ) from None
     manifest = folder / "campaign.json"
     mine = campaign.fingerprint()
     if manifest.is_file():

@@ -69,11 +69,10 @@ def _figures_written(paths: list[Path]) -> str:
 
 def _writable_folder(out: Path) -> None:
     """Fail before simulating, not after, when the output folder cannot be written."""
+    from .atomic import check_writable
+
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".eltrack-write-test"
-        probe.write_text("")
-        probe.unlink()
+        check_writable(out)
     except OSError as exc:
         raise _fail(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
 
