@@ -35,7 +35,25 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Plant", "StateGroup", "load_parameter_data"]
+__all__ = ["Plant", "StateGroup", "check_factors", "load_parameter_data"]
+
+
+def check_factors(mass_factor: float, **others: float) -> None:
+    """Refuse uncertainty factors that are not finite or negative, and a mass factor <= 0.
+
+    ``others`` by their names (``coriolis_factor``, ``damping_factor``, ...), for the messages.
+    """
+    for label, value in (("mass_factor", mass_factor), *others.items()):
+        if not np.isfinite(value):
+            raise ValueError(f"{label} must be finite, got {value}")
+        # As the scenario files have it: a factor scales a physical term, it does not flip it.
+        if value < 0.0:
+            raise ValueError(f"{label} must be non-negative, got {value}")
+    if not mass_factor > 0.0:
+        raise ValueError(
+            f"mass_factor must be positive (the inertia must stay positive definite), "
+            f"got {mass_factor}"
+        )
 
 
 def load_parameter_data(source: str | Path, what: str) -> dict[str, Any]:

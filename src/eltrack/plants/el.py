@@ -54,7 +54,7 @@ from numba.core.dispatcher import Dispatcher
 from numba.extending import intrinsic
 
 from ..specialize import cacheable, specialize
-from .base import Plant, StateGroup
+from .base import Plant, StateGroup, check_factors
 
 __all__ = [
     "PythonModel",
@@ -611,24 +611,6 @@ def _vector(value: Any, label: str, n: int | None = None) -> np.ndarray:
     return arr
 
 
-def _factors(mass_factor: float, coriolis_factor: float, gravity_factor: float) -> None:
-    for label, value in (
-        ("mass_factor", mass_factor),
-        ("coriolis_factor", coriolis_factor),
-        ("gravity_factor", gravity_factor),
-    ):
-        if not np.isfinite(value):
-            raise ValueError(f"{label} must be finite, got {value}")
-        # As the scenario files have it: a factor scales a physical term, it does not flip it.
-        if value < 0.0:
-            raise ValueError(f"{label} must be non-negative, got {value}")
-    if not mass_factor > 0.0:
-        raise ValueError(
-            f"mass_factor must be positive (the inertia must stay positive definite), "
-            f"got {mass_factor}"
-        )
-
-
 def _first_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return text[0] if text else type(exc).__name__
@@ -811,7 +793,7 @@ def el_plant(
     n = int(p0.shape[0])
     v0 = np.zeros(n) if initial_velocity is None else _vector(initial_velocity,
                                                               "initial_velocity", n)  # fmt: skip
-    _factors(mass_factor, coriolis_factor, gravity_factor)
+    check_factors(mass_factor, coriolis_factor=coriolis_factor, gravity_factor=gravity_factor)
     dist = sinusoidal_disturbance(
         n, disturbance_offset, disturbance_sin, disturbance_cos, disturbance_frequency
     )
@@ -877,7 +859,7 @@ def model_plant(
     p0 = _vector(initial_position, "initial_position", n)
     v0 = np.zeros(n) if initial_velocity is None else _vector(initial_velocity,
                                                               "initial_velocity", n)  # fmt: skip
-    _factors(mass_factor, coriolis_factor, gravity_factor)
+    check_factors(mass_factor, coriolis_factor=coriolis_factor, gravity_factor=gravity_factor)
     dist = sinusoidal_disturbance(
         n, disturbance_offset, disturbance_sin, disturbance_cos, disturbance_frequency
     )

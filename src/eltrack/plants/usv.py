@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from .base import Plant, StateGroup, load_parameter_data
+from .base import Plant, StateGroup, check_factors, load_parameter_data
 
 __all__ = [
     "ShipCoefficients",
@@ -364,18 +364,7 @@ def usv_plant(
             f"parameters: the inertia M0 of {coeffs.name!r} (rigid body plus added mass) is not "
             "positive definite"
         )
-    for label, value in (
-        ("mass_factor", mass_factor),
-        ("coriolis_factor", coriolis_factor),
-        ("damping_factor", damping_factor),
-    ):
-        if not np.isfinite(value):
-            raise ValueError(f"{label} must be finite")
-        # As the scenario files have it: a factor scales a physical term, it does not flip it.
-        if value < 0.0:
-            raise ValueError(f"{label} must be non-negative, got {value}")
-    if mass_factor <= 0.0:
-        raise ValueError("mass_factor must be positive (the inertia must stay positive definite)")
+    check_factors(mass_factor, coriolis_factor=coriolis_factor, damping_factor=damping_factor)
     for label, value in (("initial_eta", initial_eta), ("initial_nu", initial_nu)):
         arr = np.asarray(value, float)
         if arr.shape != (3,) or not np.all(np.isfinite(arr)):
