@@ -865,18 +865,14 @@ def _chunk_dataset(arrays: Any, layout: dict[str, Any]) -> xr.Dataset:
     return xr.Dataset(parts["data_vars"], coords=parts["coords"], attrs=layout["attrs"])
 
 
-def _as_read(ds: xr.Dataset) -> xr.Dataset:
-    """What :func:`_load_chunk` of ``ds`` saved would give, without the file."""
-    arrays, layout = _chunk_record(ds)
-    return _chunk_dataset(arrays, json.loads(json.dumps(layout)))
-
-
-def _save_chunk(ds: xr.Dataset, path: Path) -> xr.Dataset:
-    """Write a chunk file; returns what reading it back gives (:func:`_as_read`)."""
+def _as_read(ds: xr.Dataset, path: Path | None = None) -> xr.Dataset:
+    """What :func:`_load_chunk` of ``ds``'s chunk file gives; with ``path``, that file is
+    written too (whole or not at all)."""
     arrays, layout = _chunk_record(ds)
     text = json.dumps(layout)
-    with atomic_path(path) as tmp, tmp.open("wb") as fh:
-        np.savez(fh, **arrays, layout=np.array(text))
+    if path is not None:
+        with atomic_path(path) as tmp, tmp.open("wb") as fh:
+            np.savez(fh, **arrays, layout=np.array(text))
     return _chunk_dataset(arrays, json.loads(text))
 
 
@@ -1180,10 +1176,8 @@ def run_campaign(
                 # Kept as read back from its file: the campaign's Dataset at the end is then
                 # what open_campaign gives, without reading every file again (0.45 s for
                 # 1000 runs, while the workers would wait for the report's first task).
-                if folder is not None:
-                    parts.append(_save_chunk(chunk, _chunk_path(folder, first, last)))
-                else:
-                    parts.append(_as_read(chunk))
+                path = None if folder is None else _chunk_path(folder, first, last)
+                parts.append(_as_read(chunk, path))
                 done_now += last - first + 1
                 if progress:
                     progress(skipped + done_now, campaign.runs, "simulating")
