@@ -189,3 +189,90 @@ def test_installed_command_exits_2_without_traceback(tmp_path):
     assert proc.returncode == 2
     assert "file not found" in proc.stderr
     assert "Traceback" not in proc.stderr + proc.stdout
+
+
+PENDULUM = """
+import os
+import signal
+
+import numpy as np
+
+PRESSED = []
+
+
+def inertia(p):
+    return np.array([[0.5]])
+
+
+def coriolis(p, v):
+    return np.zeros((1, 1))
+
+
+def gravity(p):
+    return np.array([4.9 * np.sin(p[0])])
+
+
+def disturbance(t):
+    # The user presses Ctrl-C once the run is 1 s in.
+    if t >= 1.0 and not PRESSED:
+        PRESSED.append(t)
+        os.kill(os.getpid(), signal.SIGINT)
+    return np.zeros(1)
+"""
+
+PENDULUM_SCENARIO = """
+name = "pendulum"
+[plant]
+kind = "python"
+module = "{module}"
+inertia = "inertia"
+coriolis = "coriolis"
+gravity = "gravity"
+disturbance_function = "disturbance"
+coordinates = ["theta"]
+initial_position = [0.2]
+[reference]
+kind = "sinusoid"
+offset = [0.2]
+amplitude = [0.3]
+angular_frequency = [1.0]
+[controller]
+kind = "ranb"
+[controller.rbf]
+nodes = 10
+position_box = [-1.0, 1.0]
+velocity_box = [-1.0, 1.0]
+[simulation]
+dt = 0.001
+horizon = 3.0
+record_every = 10
+"""
+
+
+def test_ctrl_c_during_a_run_writes_what_it_did_and_exits_130(tmp_path):
+    # The installed command, interrupted by SIGINT 1 s into the run (sent by the plant's own
+    # model, so the moment does not depend on the machine's speed).
+    module = tmp_path / "pendulum.py"
+    module.write_text(PENDULUM)
+    scenario = tmp_path / "pendulum.toml"
+    scenario.write_text(PENDULUM_SCENARIO.format(module=module))
+    out = tmp_path / "out"
+    exe = Path(sys.executable).parent / "eltrack"
+    proc = subprocess.run(
+        [str(exe), "run", str(scenario), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 130, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stdout + proc.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    stop = float(metrics["status"].removeprefix("stopped at t = ").split(" s:")[0])
+    assert metrics["status"].endswith(": interrupted")
+    # The stretch of steps under way (a fiftieth of the 3001) ends the run.
+    assert 1.0 <= stop < 1.0 + 3.0 / 50 + 1e-3
+    assert f"interrupted at t = {stop:g} s of 3 s" in proc.stderr
+    ds = load_dataset(out / "results.nc")
+    assert ds.time.values[-1] <= stop < ds.time.values[-1] + 0.01
+    assert ds.attrs["status"] == metrics["status"]
+    assert all((out / f"{name}.png").exists() for name in FIGURES)

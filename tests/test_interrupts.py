@@ -10,10 +10,11 @@ import sys
 import time
 import weakref
 
+import numpy as np
 import pytest
 
 from eltrack import campaign_cli
-from eltrack.interrupts import held_interrupts, interrupts_outside_finalizers
+from eltrack.interrupts import held_interrupts, interrupts_outside_finalizers, stop_requests
 
 
 def _busy(seconds: float) -> None:
@@ -188,3 +189,81 @@ def test_the_default_handler_raises_after_the_held_block_and_a_second_signal_ins
         assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+# --- a single run: Ctrl-C stops it between stretches of steps, and keeps them ---------------
+
+
+def _ship(horizon: float):
+    from eltrack import load_scenario
+
+    return load_scenario(
+        "paper_usv", {"simulation.horizon": horizon, "simulation.record_every": 10}
+    )
+
+
+def test_stop_requests_notes_the_first_signal_and_passes_the_second_on():
+    with stop_requests() as requested:
+        assert not requested()
+        signal.raise_signal(signal.SIGINT)
+        assert requested()
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_ctrl_c_during_a_run_keeps_the_steps_taken_bit_for_bit():
+    from eltrack import SimulationInterrupted, compute_metrics, run_scenario
+    from eltrack.controllers.base import INTERRUPTED
+
+    whole = run_scenario(_ship(10.0))
+
+    def press_ctrl_c(fraction: float) -> None:
+        if 0.4 <= fraction < 0.42:
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(SimulationInterrupted) as stop:
+        run_scenario(_ship(10.0), progress=press_ctrl_c)
+    assert isinstance(stop.value, KeyboardInterrupt)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    cut = stop.value.dataset
+    # Stopped at the end of the stretch (a fiftieth of the 10 001 steps) in which it came.
+    assert cut.attrs["status_code"] == INTERRUPTED
+    assert cut.attrs["status"] == f"stopped at t = {cut.attrs['stop_time']:.6g} s: interrupted"
+    assert 4.0 <= cut.attrs["stop_time"] < 4.0 + 10.0 / 50 + 1e-3
+    assert cut.attrs["n_steps"] == round(cut.attrs["stop_time"] / 1e-3)
+    assert "[controller]" in cut.attrs["scenario"]
+    kept = whole.isel(time=slice(0, cut.sizes["time"]))
+    assert cut.time.values[-1] <= cut.attrs["stop_time"] < cut.time.values[-1] + 10e-3
+    for name in ("eta", "nu", "tau", "C2_hat", "W_hat", "loop_gain"):
+        np.testing.assert_array_equal(cut[name].values, kept[name].values)
+    metrics = compute_metrics(cut)
+    assert metrics["status"] == cut.attrs["status"] and metrics["n_steps"] == cut.attrs["n_steps"]
+
+
+def test_a_ctrl_c_as_the_run_ends_still_raises_with_the_whole_run():
+    from eltrack import SimulationInterrupted, run_scenario
+
+    def at_the_end(fraction: float) -> None:
+        if fraction == 1.0:
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(SimulationInterrupted) as stop:
+        run_scenario(_ship(2.0), progress=at_the_end)
+    assert stop.value.dataset.attrs["status"] == "ok"
+    assert stop.value.dataset.attrs["n_steps"] == 2000
+
+
+def test_a_second_ctrl_c_during_a_run_stops_it_at_once():
+    from eltrack import SimulationInterrupted, run_scenario
+
+    def twice(fraction: float) -> None:
+        # Both before the run reaches its next check: the user pressed Ctrl-C again.
+        if fraction >= 0.2:
+            signal.raise_signal(signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(KeyboardInterrupt) as stop:
+        run_scenario(_ship(2.0), progress=twice)
+    assert not isinstance(stop.value, SimulationInterrupted)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -32,6 +32,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "Reference": (".references", "Reference"),
     "Scenario": (".scenario", "Scenario"),
     "ScenarioError": (".scenario", "ScenarioError"),
+    "SimulationInterrupted": (".sim.simulate", "SimulationInterrupted"),
     "Sweep": (".sweep", "Sweep"),
     "arm2_plant": (".plants.arm2", "arm2_plant"),
     "circle_reference": (".references", "circle_reference"),
@@ -73,6 +74,7 @@ __all__ = [
     "Reference",
     "Scenario",
     "ScenarioError",
+    "SimulationInterrupted",
     "Sweep",
     "arm2_plant",
     "circle_reference",
@@ -161,6 +163,7 @@ if TYPE_CHECKING:
     from .scenario import ScenarioError as ScenarioError
     from .scenario import load_scenario as load_scenario
     from .sim.batch import simulate_batch as simulate_batch
+    from .sim.simulate import SimulationInterrupted as SimulationInterrupted
     from .sim.simulate import simulate as simulate
     from .sweep import Sweep as Sweep
     from .sweep import sweep as run_sweep

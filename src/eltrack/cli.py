@@ -37,6 +37,7 @@ SetOption = Annotated[
     typer.Option("--set", help="Override a value: KEY=VALUE, KEY dotted (repeatable)."),
 ]
 EXIT_STOPPED = 1
+EXIT_INTERRUPTED = 130  # as the shell reports a command ended by SIGINT
 
 
 # Set by main(): the process is the command's own, not a program that calls app() itself.
@@ -82,6 +83,7 @@ def _execute(scenario: Scenario, out: Path) -> None:
     from .plots import save_paper_figures
     from .report import metrics_table, write_run
     from .scenario import ScenarioError
+    from .sim.simulate import SimulationInterrupted
 
     _imported()
     try:
@@ -109,7 +111,13 @@ def _execute(scenario: Scenario, out: Path) -> None:
         def update(fraction: float) -> None:
             progress.update(task, completed=fraction, description="simulating")
 
-        ds = run_scenario(scenario, progress=update)
+        interrupted = False
+        try:
+            ds = run_scenario(scenario, progress=update)
+        except SimulationInterrupted as stop:
+            # The steps taken are the user's: written like any stopped run (a second Ctrl-C
+            # while writing ends the command; each file is whole or absent).
+            ds, interrupted = stop.dataset, True
         progress.update(task, description="writing results")
         metrics = write_run(ds, out, figures=False)
         drawn = save_paper_figures(ds, out)
@@ -121,6 +129,13 @@ def _execute(scenario: Scenario, out: Path) -> None:
         f"compile {ds.attrs['compile_s']:.1f} s, total {total:.1f} s)",
         highlight=False,
     )
+    if interrupted:
+        err_console.print(
+            f"[bold yellow]interrupted[/] at t = {ds.attrs['stop_time']:g} s of "
+            f"{ds.attrs['horizon']:g} s: the files above hold the run up to there",
+            highlight=False,
+        )
+        raise typer.Exit(EXIT_INTERRUPTED)
     if metrics["status"] != "ok":
         err_console.print(f"[bold yellow]run {metrics['status']}[/]", highlight=False)
         raise typer.Exit(EXIT_STOPPED)
@@ -220,7 +235,7 @@ def _interrupted_before_start() -> int:
         "[bold yellow]interrupted[/] before the campaign started: nothing was run",
         highlight=False,
     )
-    return 130
+    return EXIT_INTERRUPTED
 
 
 def _runs_progress() -> Progress:

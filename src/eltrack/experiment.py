@@ -7,7 +7,7 @@ from collections.abc import Callable
 import xarray as xr
 
 from .scenario import Scenario
-from .sim.simulate import simulate
+from .sim.simulate import SimulationInterrupted, simulate
 
 __all__ = ["run_scenario"]
 
@@ -32,20 +32,33 @@ def run_scenario(
     -------
     xarray.Dataset
         The result, with the scenario as TOML text in ``attrs["scenario"]``.
+
+    Raises
+    ------
+    SimulationInterrupted
+        On Ctrl-C while the run steps; its ``dataset`` is the run so far, attributes included.
     """
     plant, reference, controller = scenario.build()
     sim = scenario.simulation
-    ds = simulate(
-        plant,
-        reference,
-        controller,
-        dt=sim.dt,
-        horizon=sim.horizon,
-        record_every=sim.record_every,
-        late_start=sim.late_start,
-        progress=progress,
-        compiled=compiled,
-    )
+    try:
+        ds = simulate(
+            plant,
+            reference,
+            controller,
+            dt=sim.dt,
+            horizon=sim.horizon,
+            record_every=sim.record_every,
+            late_start=sim.late_start,
+            progress=progress,
+            compiled=compiled,
+        )
+    except SimulationInterrupted as stop:
+        _describe(stop.dataset, scenario)
+        raise
+    return _describe(ds, scenario)
+
+
+def _describe(ds: xr.Dataset, scenario: Scenario) -> xr.Dataset:
     ds.attrs["scenario"] = scenario.to_toml()
     ds.attrs["scenario_name"] = scenario.name
     return ds

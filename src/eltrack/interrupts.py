@@ -1,10 +1,10 @@
-"""Ctrl-C during a campaign: never lost in a finalizer, held while the local cluster starts.
+"""Ctrl-C at the right moment: a run stopped between stretches of steps, a campaign's
+interrupt never lost in a finalizer nor inside the local cluster's start.
 
 Python runs a signal's handler in the main thread, at the next point where that thread checks
-for signals, whatever it is running then. Two places make that wrong for a campaign, and the
-context managers here (both usable as decorators) keep a handler's KeyboardInterrupt out of
-them. Both act in the main thread only, the one where Python runs handlers; elsewhere they
-do nothing.
+for signals, whatever it is running then. The context managers here (usable as decorators)
+keep a handler's KeyboardInterrupt out of places where it would do harm. All act in the main
+thread only, the one where Python runs handlers; elsewhere they do nothing.
 """
 
 from __future__ import annotations
@@ -13,12 +13,12 @@ import _thread
 import signal
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
 from typing import Any
 
-__all__ = ["held_interrupts", "interrupts_outside_finalizers"]
+__all__ = ["held_interrupts", "interrupts_outside_finalizers", "stop_requests"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -66,6 +66,35 @@ def held_interrupts() -> Iterator[None]:
         # In the main thread, raise_signal runs the restored handler before it returns.
         for sig in held[:1]:
             signal.raise_signal(sig)
+
+
+@contextmanager
+def stop_requests() -> Iterator[Callable[[], bool]]:
+    """During the block, a first Ctrl-C (SIGINT) is noted instead of raised; the block asks.
+
+    Yields a function that tells whether one came. A run's driver asks between its stretches of
+    compiled steps and stops there with every step taken so far, where a KeyboardInterrupt
+    raised after the compiled call returned could land before its result is stored, with the
+    state already advanced. A second Ctrl-C goes to the previous handler at once (a user who
+    presses it again means it). Outside the main thread, or when SIGINT has no Python handler
+    (``SIG_IGN``, ``SIG_DFL``), nothing changes and the function always says no.
+    """
+    seen: list[int] = []
+    if not _in_main_thread() or not callable(signal.getsignal(signal.SIGINT)):
+        yield lambda: bool(seen)
+        return
+
+    def note(signum: int, frame: FrameType | None) -> None:
+        if seen:
+            previous(signum, frame)
+            return
+        seen.append(signum)
+
+    previous = signal.signal(signal.SIGINT, note)
+    try:
+        yield lambda: bool(seen)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @contextmanager

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import xarray as xr
 
 from .atomic import atomic_path
-from .controllers.base import MONITORS, OK, STATUS_MESSAGES, Controller
+from .controllers.base import INTERRUPTED, MONITORS, OK, STATUS_MESSAGES, Controller
 from .plants.base import Plant
 from .references import Reference
 
@@ -37,6 +37,8 @@ def status_text(code: int, stop_time: float, fault_value: float, error: str = ""
     if code == OK:
         return "ok"
     what = STATUS_MESSAGES.get(code, f"status {code}")
+    if code == INTERRUPTED:
+        return f"stopped at t = {stop_time:.6g} s: {what}"
     if error:
         return f"stopped at t = {stop_time:.6g} s: {what}: {error}"
     return f"stopped at t = {stop_time:.6g} s: {what} (value {fault_value:.6g})"

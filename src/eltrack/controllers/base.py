@@ -40,6 +40,8 @@ __all__ = [
     "LOOP_GAIN",
     "NONFINITE_STATE",
     "NONFINITE_CONTROL",
+    "MODEL_RAISED",
+    "INTERRUPTED",
 ]
 
 OK = 0
@@ -50,6 +52,8 @@ NONFINITE_CONTROL = 4
 # Set outside the kernels: a plant's Python code (an objmode user model) raised. The run keeps
 # what came before the stretch of steps in which it did (eltrack.sim.simulate.run_loop).
 MODEL_RAISED = 5
+# Set outside the kernels too: a Ctrl-C stopped the run between two stretches of steps.
+INTERRUPTED = 6
 
 STATUS_MESSAGES = {
     OK: "ok",
@@ -58,6 +62,7 @@ STATUS_MESSAGES = {
     NONFINITE_STATE: "state not finite",
     NONFINITE_CONTROL: "control not finite",
     MODEL_RAISED: "the plant's model raised",
+    INTERRUPTED: "interrupted",
 }
 
 MONITORS = (

@@ -9,13 +9,21 @@ from dataclasses import dataclass
 import numpy as np
 import xarray as xr
 
-from ..controllers.base import MODEL_RAISED, OK, Controller
+from ..controllers.base import INTERRUPTED, MODEL_RAISED, OK, Controller
+from ..interrupts import stop_requests
 from ..plants.base import Plant
 from ..references import Reference
 from ..result import make_dataset
 from .closed_loop import ClosedLoop, build_closed_loop, new_accumulators
 
-__all__ = ["RawRun", "late_window_start", "run_loop", "simulate", "steps_for"]
+__all__ = [
+    "RawRun",
+    "SimulationInterrupted",
+    "late_window_start",
+    "run_loop",
+    "simulate",
+    "steps_for",
+]
 
 
 @dataclass
@@ -37,6 +45,25 @@ class RawRun:
     sim_wall_s: float
     compile_s: float
     error: str = ""  # with MODEL_RAISED: the exception, as its type and message
+    interrupted: bool = False  # a Ctrl-C came while the steps ran (status INTERRUPTED if early)
+
+
+class SimulationInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`simulate`: the run stopped, and what it had done is kept.
+
+    A KeyboardInterrupt, so a user's loop over runs stops as it would without eltrack; the
+    Dataset of the steps taken so far (status ``"stopped at t = ... s: interrupted"``, or
+    ``"ok"`` when the run had just finished) is its ``dataset`` attribute.
+
+    Parameters
+    ----------
+    dataset : xarray.Dataset
+        The run up to the interrupt.
+    """
+
+    def __init__(self, dataset: xr.Dataset) -> None:
+        super().__init__(dataset.attrs.get("status", "interrupted"))
+        self.dataset = dataset
 
 
 # Refuse a recording larger than this up front rather than fail inside numpy's allocator.
@@ -119,34 +146,45 @@ def run_loop(
     status = OK
     wall = 0.0
     error = ""
-    while k < total:
-        k_stop = min(total, k + chunk)
-        # What the run was at the start of this stretch: kept if a plant's Python code raises
-        # inside it (the compiled loop unwinds mid-step, so the stretch itself is lost).
-        y_start, acc_start = y.copy(), acc.copy()
-        start = _time.perf_counter()
-        try:
-            status, k_next = loop.advance(
-                y, k, k_stop, n_steps, dt, record_every, t_late, args, work, rec_y, rec_aux, acc
-            )
-        except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
+    # From here (not during the compile above, which a Ctrl-C may cut short) a Ctrl-C stops
+    # the run at the end of the current stretch, with every step before it.
+    with stop_requests() as stop_requested:
+        while k < total:
+            k_stop = min(total, k + chunk)
+            # What the run was at the start of this stretch: kept if a plant's Python code
+            # raises inside it (the compiled loop unwinds mid-step, so the stretch is lost).
+            y_start, acc_start = y.copy(), acc.copy()
+            start = _time.perf_counter()
+            try:
+                status, k_next = loop.advance(
+                    y, k, k_stop, n_steps, dt, record_every, t_late, args, work, rec_y,
+                    rec_aux, acc,
+                )  # fmt: skip
+            except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
+                wall += _time.perf_counter() - start
+                y[:], acc[:] = y_start, acc_start
+                status, error = MODEL_RAISED, f"{type(exc).__name__}: {exc}"
+                break
             wall += _time.perf_counter() - start
-            y[:], acc[:] = y_start, acc_start
-            status, error = MODEL_RAISED, f"{type(exc).__name__}: {exc}"
-            break
-        wall += _time.perf_counter() - start
-        k = k_next
-        if progress is not None:
-            progress(k / total)
-        if status != OK:
-            break
+            k = k_next
+            if progress is not None:
+                progress(k / total)
+            if status != OK:
+                break
+            if stop_requested() and k < total:
+                status = INTERRUPTED
+                break
+    # Read after the handler is restored: a Ctrl-C in between is counted, not lost.
+    interrupted = stop_requested()
+    outside_kernel = (OK, MODEL_RAISED, INTERRUPTED)
     n_valid = 0 if k == 0 else (k - 1) // record_every + 1
     times = np.arange(n_valid) * record_every * dt
     last = k - 1
-    if status not in (OK, MODEL_RAISED) and k > 0 and last % record_every != 0:
+    # A stop inside the kernel recorded its last step in the spare row.
+    if status not in outside_kernel and k > 0 and last % record_every != 0:
         n_valid += 1
         times = np.append(times, last * dt)
-    fault = float(aux[loop.layout.fault]) if status not in (OK, MODEL_RAISED) else 0.0
+    fault = float(aux[loop.layout.fault]) if status not in outside_kernel else 0.0
     return RawRun(
         time=times,
         y=rec_y[:n_valid],
@@ -163,6 +201,7 @@ def run_loop(
         sim_wall_s=wall,
         compile_s=compile_s,
         error=error,
+        interrupted=interrupted,
     )
 
 
@@ -202,10 +241,20 @@ def simulate(
     xarray.Dataset
         See :func:`eltrack.result.make_dataset`. A run that stopped early (singular Ĉ2, loop
         gain, non-finite state) keeps every sample up to the stop; ``attrs["status"]`` says why.
+
+    Raises
+    ------
+    SimulationInterrupted
+        On Ctrl-C while the steps run (from the main thread): the run stops at the end of the
+        current fiftieth of its steps, and the exception carries its Dataset. A second
+        Ctrl-C raises a plain KeyboardInterrupt at once.
     """
     n_steps = steps_for(horizon, dt)
     loop = build_closed_loop(plant, reference, controller, compiled)
     raw = run_loop(
         loop, plant, reference, controller, dt, n_steps, record_every, late_start, progress
     )
-    return make_dataset(raw, plant, reference, controller, loop.layout)
+    ds = make_dataset(raw, plant, reference, controller, loop.layout)
+    if raw.interrupted:
+        raise SimulationInterrupted(ds)
+    return ds
