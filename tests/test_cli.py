@@ -249,30 +249,53 @@ record_every = 10
 """
 
 
-def test_ctrl_c_during_a_run_writes_what_it_did_and_exits_130(tmp_path):
-    # The installed command, interrupted by SIGINT 1 s into the run (sent by the plant's own
-    # model, so the moment does not depend on the machine's speed).
+def _interrupted_command(tmp_path: Path, *args: str) -> subprocess.CompletedProcess:
+    # The installed command, interrupted by SIGINT 1 s into its first run (sent by the
+    # plant's own model, so the moment does not depend on the machine's speed).
+    tmp_path.mkdir(exist_ok=True)
     module = tmp_path / "pendulum.py"
     module.write_text(PENDULUM)
     scenario = tmp_path / "pendulum.toml"
     scenario.write_text(PENDULUM_SCENARIO.format(module=module))
-    out = tmp_path / "out"
     exe = Path(sys.executable).parent / "eltrack"
-    proc = subprocess.run(
-        [str(exe), "run", str(scenario), "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    command = [str(exe), args[0], str(scenario), "--out", str(tmp_path / "out"), *args[1:]]
+    proc = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 130, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stdout + proc.stderr
-    metrics = json.loads((out / "metrics.json").read_text())
-    stop = float(metrics["status"].removeprefix("stopped at t = ").split(" s:")[0])
-    assert metrics["status"].endswith(": interrupted")
+    return proc
+
+
+def _stop_time(status: str) -> float:
+    assert status.endswith(": interrupted"), status
+    stop = float(status.removeprefix("stopped at t = ").split(" s:")[0])
     # The stretch of steps under way (a fiftieth of the 3001) ends the run.
     assert 1.0 <= stop < 1.0 + 3.0 / 50 + 1e-3
+    return stop
+
+
+def test_ctrl_c_during_a_run_writes_what_it_did_and_exits_130(tmp_path):
+    proc = _interrupted_command(tmp_path, "run")
+    out = tmp_path / "out"
+    metrics = json.loads((out / "metrics.json").read_text())
+    stop = _stop_time(metrics["status"])
     assert f"interrupted at t = {stop:g} s of 3 s" in proc.stderr
     ds = load_dataset(out / "results.nc")
     assert ds.time.values[-1] <= stop < ds.time.values[-1] + 0.01
     assert ds.attrs["status"] == metrics["status"]
     assert all((out / f"{name}.png").exists() for name in FIGURES)
+
+
+def test_ctrl_c_during_compare_and_sweep_writes_the_runs_done(tmp_path):
+    proc = _interrupted_command(tmp_path / "c", "compare", "--controllers", "ranb,pid")
+    assert "interrupted during ranb, after 0 of 2 controllers" in proc.stderr
+    runs = json.loads((tmp_path / "c/out/comparison.json").read_text())["runs"]
+    assert [r["controller"] for r in runs] == ["ranb"]
+    _stop_time(runs[0]["status"])
+    assert (tmp_path / "c/out/comparison_z1.png").exists()
+    proc = _interrupted_command(
+        tmp_path / "s", "sweep", "--param", "controller.sigma", "--values", "0.05,0.1"
+    )
+    assert "interrupted at controller.sigma = 0.05, after 0 of 2 values" in proc.stderr
+    points = json.loads((tmp_path / "s/out/sweep.json").read_text())["points"]
+    assert [p["value"] for p in points] == [0.05]
+    _stop_time(points[0]["status"])

@@ -267,3 +267,40 @@ def test_a_second_ctrl_c_during_a_run_stops_it_at_once():
         run_scenario(_ship(2.0), progress=twice)
     assert not isinstance(stop.value, SimulationInterrupted)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_ctrl_c_during_a_comparison_keeps_the_controllers_run():
+    from eltrack.compare import compare
+    from eltrack.controllers.base import INTERRUPTED
+    from eltrack.interrupts import Interrupted
+
+    def during_pid(name: str, fraction: float) -> None:
+        if name == "pid" and 0.5 <= fraction < 0.52:
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(Interrupted) as stop:
+        compare(_ship(4.0), ["ranb", "pid", "sliding_mode_sat"], progress=during_pid)
+    assert str(stop.value) == "during pid, after 1 of 3 controllers"
+    first, cut = stop.value.result.runs
+    assert first.status == "ok" and first.dataset.attrs["n_steps"] == 4000
+    assert cut.name == "pid" and cut.dataset.attrs["status_code"] == INTERRUPTED
+    assert cut.status.endswith(": interrupted") and 2.0 <= cut.dataset.attrs["stop_time"] < 2.1
+
+
+def test_ctrl_c_during_a_sweep_keeps_the_values_run(tmp_path):
+    from eltrack.interrupts import Interrupted
+    from eltrack.sweep import sweep
+
+    def at_the_second(value: float, fraction: float) -> None:
+        if value == 0.2 and 0.25 <= fraction < 0.27:
+            signal.raise_signal(signal.SIGINT)
+
+    with pytest.raises(Interrupted) as stop:
+        sweep(_ship(4.0), "controller.sigma", [0.1, 0.2, 0.3], progress=at_the_second)
+    assert str(stop.value) == "at controller.sigma = 0.2, after 1 of 3 values"
+    result = stop.value.result
+    assert [pt.value for pt in result.points] == [0.1, 0.2]
+    assert result.points[1].metrics["status"].endswith(": interrupted")
+    result.write(tmp_path)
+    rows = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert len(rows) == 3 and rows[2].endswith("interrupted")

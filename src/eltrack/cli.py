@@ -78,6 +78,13 @@ def _writable_folder(out: Path) -> None:
         raise _fail(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
 
 
+def _interrupted(where: str, kept: str) -> typer.Exit:
+    # Ctrl-C while runs stepped: what they had done is written by then (a second Ctrl-C while
+    # writing ends the command; each file is whole or absent).
+    err_console.print(f"[bold yellow]interrupted[/] {escape(where)}: {kept}", highlight=False)
+    return typer.Exit(EXIT_INTERRUPTED)
+
+
 def _execute(scenario: Scenario, out: Path) -> None:
     from .experiment import run_scenario
     from .plots import save_paper_figures
@@ -111,13 +118,11 @@ def _execute(scenario: Scenario, out: Path) -> None:
         def update(fraction: float) -> None:
             progress.update(task, completed=fraction, description="simulating")
 
-        interrupted = False
+        stop: SimulationInterrupted | None = None
         try:
             ds = run_scenario(scenario, progress=update)
-        except SimulationInterrupted as stop:
-            # The steps taken are the user's: written like any stopped run (a second Ctrl-C
-            # while writing ends the command; each file is whole or absent).
-            ds, interrupted = stop.dataset, True
+        except SimulationInterrupted as exc:
+            ds, stop = exc.dataset, exc
         progress.update(task, description="writing results")
         metrics = write_run(ds, out, figures=False)
         drawn = save_paper_figures(ds, out)
@@ -129,13 +134,9 @@ def _execute(scenario: Scenario, out: Path) -> None:
         f"compile {ds.attrs['compile_s']:.1f} s, total {total:.1f} s)",
         highlight=False,
     )
-    if interrupted:
-        err_console.print(
-            f"[bold yellow]interrupted[/] at t = {ds.attrs['stop_time']:g} s of "
-            f"{ds.attrs['horizon']:g} s: the files above hold the run up to there",
-            highlight=False,
-        )
-        raise typer.Exit(EXIT_INTERRUPTED)
+    if stop is not None:
+        where = f"at t = {ds.attrs['stop_time']:g} s of {ds.attrs['horizon']:g} s"
+        raise _interrupted(where, "the files above hold the run up to there")
     if metrics["status"] != "ok":
         err_console.print(f"[bold yellow]run {metrics['status']}[/]", highlight=False)
         raise typer.Exit(EXIT_STOPPED)
@@ -264,6 +265,7 @@ def compare(
     """Run every controller on one scenario; write comparison.csv/.md and overlay figures."""
     from .compare import compare as run_comparison
     from .compare import parse_controller_names
+    from .interrupts import Interrupted
     from .scenario import ScenarioError, load_scenario, parse_overrides
 
     _imported()
@@ -282,7 +284,11 @@ def compare(
         def update(name: str, fraction: float) -> None:
             progress.update(task, completed=fraction, description=name)
 
-        result = run_comparison(sc, names, progress=update)
+        stop: Interrupted | None = None
+        try:
+            result = run_comparison(sc, names, progress=update)
+        except Interrupted as exc:
+            result, stop = exc.result, exc
         progress.update(task, description="writing results")
         written = result.write(folder)
     console.print(result.table())
@@ -291,6 +297,8 @@ def compare(
         f"{_figures_written([p for p in written if p.suffix in ('.png', '.svg')])}",
         highlight=False,
     )
+    if stop is not None:
+        raise _interrupted(str(stop), "the files above hold the controllers run so far")
 
 
 @app.command()
@@ -304,6 +312,7 @@ def sweep(
     set_: SetOption = None,
 ) -> None:
     """Run a scenario along one parameter; write sweep.csv/.md and a figure (with eq. 27)."""
+    from .interrupts import Interrupted
     from .scenario import ScenarioError, load_scenario, parse_overrides
     from .sweep import parse_values
     from .sweep import sweep as run_sweep
@@ -325,11 +334,17 @@ def sweep(
         def update(value: object, fraction: float) -> None:
             progress.update(task, completed=fraction, description=f"{param} = {value}")
 
-        result = run_sweep(sc, param, parsed, progress=update)
+        stop: Interrupted | None = None
+        try:
+            result = run_sweep(sc, param, parsed, progress=update)
+        except Interrupted as exc:
+            result, stop = exc.result, exc
         progress.update(task, description="writing results")
         result.write(folder)
     console.print(result.table())
     console.print(f"wrote {folder}/sweep.csv, sweep.md and sweep figure", highlight=False)
+    if stop is not None:
+        raise _interrupted(str(stop), "the files above hold the values run so far")
 
 
 def main() -> None:

@@ -41,11 +41,13 @@ from .controllers.gain_rules import (
 )
 from .controllers.sliding_mode import switching_gain_rule
 from .experiment import run_scenario
+from .interrupts import Interrupted
 from .metrics import METRIC_NAMES, compute_metrics, write_json
 from .plants.base import Plant
 from .plots import save_figure, subplots
 from .references import Reference
 from .scenario import BaselinesConfig, RanbControllerConfig, Scenario, ScenarioError
+from .sim.simulate import SimulationInterrupted
 from .tables import format_value, rich_table, to_csv, to_markdown, write_text
 
 if TYPE_CHECKING:
@@ -455,6 +457,9 @@ def compare(
     ------
     ScenarioError
         An unknown controller name, or a scenario whose plant or reference cannot be built.
+    eltrack.interrupts.Interrupted
+        On Ctrl-C: its ``result`` is the comparison of the controllers run so far, the last
+        one up to the interrupt.
     """
     names = parse_controller_names(controllers)
     # The plant and the reference must build, whichever controller runs.
@@ -473,7 +478,14 @@ def compare(
             if progress is not None:
                 progress(name, fraction)
 
-        ds = run_scenario(sc, progress=update)
+        stop: SimulationInterrupted | None = None
+        try:
+            ds = run_scenario(sc, progress=update)
+        except SimulationInterrupted as exc:
+            ds, stop = exc.dataset, exc
         ds.attrs["controller"] = name
         result.runs.append(ControllerRun(name, compute_metrics(ds), ds))
+        if stop is not None:
+            done = len(result.runs) - 1
+            raise Interrupted(result, f"during {name}, after {done} of {len(names)} controllers")
     return result

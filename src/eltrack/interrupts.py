@@ -18,9 +18,28 @@ from contextlib import contextmanager
 from types import FrameType
 from typing import Any
 
-__all__ = ["held_interrupts", "interrupts_outside_finalizers", "stop_requests"]
+__all__ = ["Interrupted", "held_interrupts", "interrupts_outside_finalizers", "stop_requests"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a computation part-way; what it had done is kept.
+
+    A KeyboardInterrupt, so code that does not know it stops as on any Ctrl-C.
+
+    Parameters
+    ----------
+    result : object
+        What the computation had done: a run's Dataset, or a comparison or a sweep of the
+        runs so far, the last one up to the interrupt.
+    message : str
+        Where it stopped.
+    """
+
+    def __init__(self, result: Any, message: str) -> None:
+        super().__init__(message)
+        self.result = result
 
 
 def _in_main_thread() -> bool:

@@ -25,9 +25,11 @@ import xarray as xr
 from rich.table import Table
 
 from .experiment import run_scenario
+from .interrupts import Interrupted
 from .metrics import METRIC_NAMES, compute_metrics, write_json
 from .plots import save_figure, subplots
 from .scenario import RanbControllerConfig, Scenario, ScenarioError
+from .sim.simulate import SimulationInterrupted
 from .tables import format_value, rich_table, to_csv, to_markdown, write_text
 
 if TYPE_CHECKING:
@@ -344,6 +346,9 @@ def sweep(
     ScenarioError
         No values, or a value the scenario rejects (the message names the key); every value
         is validated before the first run starts.
+    eltrack.interrupts.Interrupted
+        On Ctrl-C: its ``result`` is the sweep of the values run so far, the last one up to
+        the interrupt.
     """
     if not values:
         raise ScenarioError("--values: needs at least one value")
@@ -359,8 +364,15 @@ def sweep(
             if progress is not None:
                 progress(value, fraction)
 
-        ds = run_scenario(sc, progress=update)
+        stop: SimulationInterrupted | None = None
+        try:
+            ds = run_scenario(sc, progress=update)
+        except SimulationInterrupted as exc:
+            ds, stop = exc.dataset, exc
         result.points.append(
             SweepPoint(value, sc, compute_metrics(ds), theorem_check(ds, sc.controller), ds)
         )
+        if stop is not None:
+            done = len(result.points) - 1
+            raise Interrupted(result, f"at {key} = {value}, after {done} of {len(values)} values")
     return result

@@ -10,7 +10,7 @@ import numpy as np
 import xarray as xr
 
 from ..controllers.base import INTERRUPTED, MODEL_RAISED, OK, Controller
-from ..interrupts import stop_requests
+from ..interrupts import Interrupted, stop_requests
 from ..plants.base import Plant
 from ..references import Reference
 from ..result import make_dataset
@@ -48,12 +48,12 @@ class RawRun:
     interrupted: bool = False  # a Ctrl-C came while the steps ran (status INTERRUPTED if early)
 
 
-class SimulationInterrupted(KeyboardInterrupt):
+class SimulationInterrupted(Interrupted):
     """Ctrl-C during :func:`simulate`: the run stopped, and what it had done is kept.
 
     A KeyboardInterrupt, so a user's loop over runs stops as it would without eltrack; the
     Dataset of the steps taken so far (status ``"stopped at t = ... s: interrupted"``, or
-    ``"ok"`` when the run had just finished) is its ``dataset`` attribute.
+    ``"ok"`` when the run had just finished) is its ``dataset`` (and ``result``) attribute.
 
     Parameters
     ----------
@@ -62,8 +62,12 @@ class SimulationInterrupted(KeyboardInterrupt):
     """
 
     def __init__(self, dataset: xr.Dataset) -> None:
-        super().__init__(dataset.attrs.get("status", "interrupted"))
-        self.dataset = dataset
+        super().__init__(dataset, str(dataset.attrs.get("status", "interrupted")))
+
+    @property
+    def dataset(self) -> xr.Dataset:
+        """The run up to the interrupt."""
+        return self.result
 
 
 # Refuse a recording larger than this up front rather than fail inside numpy's allocator.
