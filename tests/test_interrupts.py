@@ -304,3 +304,39 @@ def test_ctrl_c_during_a_sweep_keeps_the_values_run(tmp_path):
     result.write(tmp_path)
     rows = (tmp_path / "sweep.csv").read_text().splitlines()
     assert len(rows) == 3 and rows[2].endswith("interrupted")
+
+
+# --- the command's first moments ------------------------------------------------------------
+
+
+class _CtrlCOnImport:
+    """A finder that is pressed Ctrl-C on while the command line's module is imported."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name == "eltrack.cli":
+            raise KeyboardInterrupt
+        return None
+
+
+def test_ctrl_c_while_the_command_line_is_imported_exits_130(monkeypatch):
+    from eltrack.__main__ import main
+
+    monkeypatch.delitem(sys.modules, "eltrack.cli", raising=False)
+    monkeypatch.setattr(sys, "meta_path", [_CtrlCOnImport(), *sys.meta_path])
+    with pytest.raises(SystemExit) as stop:
+        main()
+    assert stop.value.code == 130
+
+
+def test_ctrl_c_while_typer_builds_the_command_exits_130(monkeypatch):
+    from eltrack import cli
+
+    def building() -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "app", building)
+    monkeypatch.setattr(cli, "_OWN_PROCESS", False)  # main() sets it; put back after
+    monkeypatch.setattr(gc, "freeze", lambda: None)  # main() freezes the collector on exit
+    with pytest.raises(SystemExit) as stop:
+        cli.main()
+    assert stop.value.code == 130

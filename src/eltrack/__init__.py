@@ -12,8 +12,9 @@ imports run beside the command's own.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+# Not even ``typing`` at import: the command's entry (eltrack.__main__) turns a Ctrl-C into
+# its exit status only once this package is imported. Type checkers read the constant by name.
+TYPE_CHECKING = False
 
 __version__ = "0.1.0"
 
@@ -104,7 +105,9 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> object:
+    import importlib
+
     if name in _EXPORTS:
         module, attribute = _EXPORTS[name]
         value = getattr(importlib.import_module(module, __name__), attribute)

@@ -353,6 +353,10 @@ def main() -> None:
     _OWN_PROCESS = True
     try:
         app()
+    except KeyboardInterrupt:
+        # While typer builds the command from the functions' signatures, before its own
+        # handling of Ctrl-C (exit 130) is in place.
+        raise SystemExit(EXIT_INTERRUPTED) from None
     finally:
         # The interpreter's last garbage collection walks every object still alive, numba's,
         # xarray's and Dask's included: 0.6-0.9 s after a campaign. Frozen objects are
