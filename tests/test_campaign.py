@@ -538,3 +538,74 @@ def test_interrupt_before_any_chunk_leaves_no_table(tmp_path):
     _write_manifest(out, campaign, {})
     assert _partial_runs_csv(out, campaign) == 0
     assert not (out / "runs.csv").exists()
+
+
+# --- a user's model that raises -------------------------------------------------------------
+
+RAISING_MODULE = """
+import numpy as np
+
+from eltrack_example_user_plant import coriolis, disturbance, inertia, gravity as _gravity
+
+
+def gravity(p):
+    # A model valid for theta up to 0.7 rad only (a table that ends there, say).
+    if p[0] > 0.7:
+        raise RuntimeError(f"theta beyond the table: {p[0]:.3f}")
+    return _gravity(p)
+"""
+
+RAISING_SPEC = """
+name = "raising"
+scenario = "{scenario}"
+runs = 4
+seed = 3
+[set]
+"simulation.horizon" = 3.0
+"simulation.late_start" = 1.0
+"controller.rbf.nodes" = 10
+[[vary]]
+key = "reference.amplitude[0]"
+distribution = "grid"
+values = [0.1, 0.6]
+"""
+
+
+def test_a_model_that_raises_is_a_row_of_its_own(tmp_path, monkeypatch):
+    # The chunk's batch call cannot say which run raised: each then runs alone, and only the
+    # run whose model raised is a stopped row; the others are what `eltrack run` gives.
+    from eltrack.campaign import ChunkTask, run_chunk
+    from eltrack.controllers.base import MODEL_RAISED
+
+    (tmp_path / "eltrack_example_user_plant.py").write_text(
+        (ROOT / "examples/user_plant.py").read_text()
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module = tmp_path / "raising.py"
+    module.write_text(RAISING_MODULE)
+    scenario = tmp_path / "raising.toml"
+    scenario.write_text(
+        (ROOT / "examples/user_plant.toml")
+        .read_text()
+        .replace("examples/user_plant.py", str(module))
+    )
+    spec = tmp_path / "spec.toml"
+    spec.write_text(RAISING_SPEC.format(scenario=scenario))
+    campaign = load_campaign(spec)
+    base = campaign.scenario.model_dump(mode="python")
+    runs = tuple((i, campaign.overrides(i)) for i in range(campaign.runs))
+    serial = run_chunk(ChunkTask(scenario=base, runs=runs, series_every=10, threads=1))
+    threaded = run_chunk(ChunkTask(scenario=base, runs=runs, series_every=10, threads=2))
+    xr.testing.assert_identical(serial.drop_attrs(), threaded.drop_attrs())
+    codes = serial["status_code"].values
+    # Grid point 1 (amplitude 0.6 around 0.3 rad) passes 0.7 rad; point 0 never does.
+    assert list(codes) == [OK, MODEL_RAISED, OK, MODEL_RAISED]
+    for i in range(campaign.runs):
+        alone = run_scenario(campaign.scenario_for(i))
+        row = serial.sel(run=i)
+        assert str(row["status"].values) == alone.attrs["status"]
+        assert float(row["rms_z1"]) == compute_metrics(alone)["rms_z1"]
+    assert "the plant's model raised: RuntimeError: theta beyond the table" in str(
+        serial["status"].values[1]
+    )
+    assert 0.0 < float(serial["stop_time"].values[1]) < 3.0
