@@ -397,6 +397,7 @@ std = 0.1
     assert (codes[valid & (k2 == 27.0)] == OK).all()
     rows = (tmp_path / "out" / "runs.csv").read_text().splitlines()
     assert len(rows) == 17
+    assert result.report == ["runs.csv", "summary.md", "summary.csv", "figures", "worst_run/"]
     # The replayed run is the first that stopped, with the status its row gives.
     first = int(ds["run"].values[np.flatnonzero(codes > OK)[0]])
     replay = json.loads((tmp_path / "out" / "worst_run" / "metrics.json").read_text())
@@ -609,3 +610,49 @@ def test_a_model_that_raises_is_a_row_of_its_own(tmp_path, monkeypatch):
         serial["status"].values[1]
     )
     assert 0.0 < float(serial["stop_time"].values[1]) < 3.0
+
+
+def test_a_campaign_whose_every_chunk_failed_says_why(tmp_path, monkeypatch):
+    # No run came back (say the workers cannot read the plant's module): the command lists
+    # the failures and exits 1, with no table of runs it does not have.
+    from eltrack import campaign_cli
+    from eltrack.campaign import CampaignRun, _combine
+
+    def every_chunk_failed(campaign, out, **kwargs):
+        return CampaignRun(
+            dataset=_combine([], campaign),
+            runs_total=campaign.runs,
+            runs_skipped=0,
+            runs_done_now=0,
+            failed_chunks=["runs 0-11: ScenarioError: plant.module: file not found: x.py"],
+            compile_s={},
+            wall_s=1.0,
+            workers=2,
+            chunk_size=4,
+        )
+
+    monkeypatch.setattr(campaign_cli, "run_campaign", every_chunk_failed)
+    result = CliRunner().invoke(
+        app, ["campaign", str(_spec(tmp_path)), "--out", str(tmp_path / "o")]
+    )
+    text = result.output
+    assert result.exit_code == 1, text
+    assert "chunk failed: runs 0-11: ScenarioError: plant.module: file not found" in text
+    assert "0 runs in" in text and "Traceback" not in text and "median" not in text
+
+
+def test_a_campaign_of_invalid_runs_reports_only_what_it_can(tmp_path, client):
+    extra = """
+[[vary]]
+key = "plant.coriolis_factor"
+distribution = "normal"
+mean = -5.0
+std = 0.1
+"""
+    result = run_campaign(load_campaign(_spec(tmp_path, runs=4, extra=extra)), tmp_path / "o",
+                          client=client)  # fmt: skip
+    assert (result.dataset["status_code"].values == INVALID).all()
+    # No run finished: no distribution to draw, no run to replay.
+    assert result.report == ["runs.csv", "summary.md", "summary.csv"]
+    assert not (tmp_path / "o" / "worst_run").exists()
+    assert not (tmp_path / "o" / "metrics.png").exists()

@@ -1001,6 +1001,9 @@ class CampaignRun:
         Worker threads of the cluster.
     chunk_size : int
         Largest number of runs per chunk in this session (the last chunks are smaller).
+    report : list of str
+        What the report wrote in the folder (:func:`eltrack.campaign_report.write_report`);
+        empty when it did not run (no folder, runs missing, chunks failed).
     """
 
     dataset: xr.Dataset
@@ -1012,6 +1015,7 @@ class CampaignRun:
     wall_s: float
     workers: int
     chunk_size: int
+    report: list[str] = field(default_factory=list)
 
 
 # Settings of the embedded cluster. A chunk is seconds of one compiled call, so distributed's
@@ -1246,7 +1250,9 @@ def run_campaign(
                 if progress:
                     progress(campaign.runs, campaign.runs, "replaying the worst run")
                 warm_up.join()
-                write_report(ds, campaign, folder, result, client, _sees_folder(client, cluster))
+                result.report = write_report(
+                    ds, campaign, folder, result, client, _sees_folder(client, cluster)
+                )
         return result
     finally:
         # Bounded waits: after an interrupt a worker may still be inside a compiled call, and

@@ -11,7 +11,9 @@ import threading
 import time
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
+import numpy as np
 from rich.console import Console
 from rich.progress import (
     BarColumn,
@@ -193,23 +195,10 @@ def run_campaign_command(
             signal.signal(sig, handler)
     total = time.perf_counter() - start
     ds = result.dataset
-    codes = ds["status_code"].values
-    table = Table(title=f"{s.name}: {ds.sizes['run']} runs", header_style="bold")
-    for col in ("metric", "median", "5 %", "95 %", "worst", "run"):
-        table.add_column(col, justify="left" if col == "metric" else "right")
-    from .campaign_report import summary_rows
-
-    for row in summary_rows(ds):
-        if row["metric"] in ("rms_z1", "max_z1", "loop_gain_max", "lambda_tau_final"):
-            table.add_row(
-                row["metric"],
-                *(
-                    ("-" if row[k] is None else f"{row[k]:.4g}")
-                    for k in ("median", "p05", "p95", "worst")
-                ),
-                "-" if row["worst_run"] is None else str(row["worst_run"]),
-            )
-    console.print(table)
+    # No run at all when every chunk failed: no table, the failures below say why.
+    codes = ds["status_code"].values if "status_code" in ds else np.zeros(0, np.int64)
+    if codes.size:
+        console.print(_summary_table(ds, f"{s.name}: {ds.sizes['run']} runs"))
     compile_note = ""
     if result.compile_s:
         times = ", ".join(f"{t:.1f}" for t in result.compile_s.values())
@@ -230,7 +219,27 @@ def run_campaign_command(
             highlight=False,
         )
         return EXIT_INCOMPLETE
-    console.print(
-        f"wrote {out}/runs.csv, summary.md, summary.csv, figures and worst_run/", highlight=False
-    )
+    if result.report:
+        *first, last = result.report
+        listed = f"{', '.join(first)} and {last}" if first else last
+        console.print(f"wrote {out}/{listed}", highlight=False)
     return EXIT_OK
+
+
+def _summary_table(ds: Any, title: str) -> Table:
+    from .campaign_report import summary_rows
+
+    table = Table(title=title, header_style="bold")
+    for col in ("metric", "median", "5 %", "95 %", "worst", "run"):
+        table.add_column(col, justify="left" if col == "metric" else "right")
+    for row in summary_rows(ds):
+        if row["metric"] in ("rms_z1", "max_z1", "loop_gain_max", "lambda_tau_final"):
+            table.add_row(
+                row["metric"],
+                *(
+                    ("-" if row[k] is None else f"{row[k]:.4g}")
+                    for k in ("median", "p05", "p95", "worst")
+                ),
+                "-" if row["worst_run"] is None else str(row["worst_run"]),
+            )
+    return table

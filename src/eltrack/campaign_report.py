@@ -318,7 +318,7 @@ def write_report(
     session: CampaignRun | None = None,
     client: Any = None,
     shared_folder: bool = False,
-) -> dict[str, Any]:
+) -> list[str]:
     """Write runs.csv, the summaries, the figures, and the worst run replayed in full.
 
     The replay goes to ``folder/worst_run/`` through :func:`eltrack.report.write_run`. With a
@@ -326,10 +326,11 @@ def write_report(
     Workers that see ``folder`` (``shared_folder``: the local cluster) write the replay's
     files themselves: the run is replayed once, and stays on its worker, which writes the data
     files; its figures are one task each, drawn from a thinned copy, on whichever worker is
-    free. Otherwise one worker sends the run back. Without a client it runs here. Returns the
-    replayed run's metrics (empty without one). If a replay task fails, its error is raised
-    here and ``worst_run/`` may hold only the other tasks' files; running the command again
-    rewrites them.
+    free. Otherwise one worker sends the run back. Without a client it runs here. Returns
+    what it wrote, by name in ``folder`` (``"figures"`` for the distribution and sensitivity
+    figures, which need a run that finished; ``"worst_run/"`` when a run could be replayed).
+    If a replay task fails, its error is raised here and ``worst_run/`` may hold only the other
+    tasks' files; running the command again rewrites them.
     """
     from .campaign import replay_run, write_replay_figure
     from .plots import thin
@@ -357,17 +358,20 @@ def write_report(
             ]
     write_runs_csv(ds, folder / "runs.csv")
     write_summary(ds, folder, campaign, session, worst)
+    written = ["runs.csv", "summary.md", "summary.csv"]
     if ds.sizes["run"] and (ds["status_code"].values == OK).any():
         fig, _ = plot_metric_distributions(ds)
         save_figure(fig, folder, "metrics")
         fig, _ = plot_sensitivity(ds, campaign.spec.output.worst_metric)
         save_figure(fig, folder, "sensitivity")
+        written.append("figures")
     if worst is None:
-        return {}
+        return written
     if data is not None:
-        # Every task is awaited; the data task's result is the run's metrics.
-        for fut in figures:
+        # Every task is awaited (the data task's result is the run's metrics).
+        for fut in [*figures, data]:
             fut.result()
-        return data.result()
-    replay = future.result() if future is not None else replay_run(scenario, worst)
-    return write_run(replay, folder / "worst_run")
+    else:
+        replay = future.result() if future is not None else replay_run(scenario, worst)
+        write_run(replay, folder / "worst_run")
+    return [*written, "worst_run/"]
