@@ -505,7 +505,11 @@ def test_resume_after_interrupts_loses_and_repeats_nothing(tmp_path, client):
     other = CliRunner().invoke(
         app, ["campaign", str(spec), "--out", str(out), "--set", "controller.sigma=0.3"]
     )
-    assert other.exit_code == 2 and "holds another campaign (scenario differs)" in other.output
+    assert other.exit_code == 2, other.output
+    assert (
+        "holds another campaign (scenario differs: controller.sigma = 0.35 there, 0.3 here)"
+        in " ".join(other.output.split())
+    )
 
 
 def test_the_command_runs_on_an_existing_scheduler(tmp_path, client):
@@ -656,3 +660,52 @@ std = 0.1
     assert result.report == ["runs.csv", "summary.md", "summary.csv"]
     assert not (tmp_path / "o" / "worst_run").exists()
     assert not (tmp_path / "o" / "metrics.png").exists()
+
+
+def test_workers_elsewhere_on_this_machine_write_into_the_campaign_folder(
+    tmp_path, client, monkeypatch
+):
+    # A cluster of the user's own, its workers started in another folder: a relative --out
+    # still means the command's folder, the replay's files included.
+    monkeypatch.chdir(tmp_path)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    before = client.run(os.getcwd)
+    client.run(os.chdir, str(elsewhere))
+    try:
+        result = run_campaign(load_campaign(_spec(tmp_path, runs=4)), "out", client=client)
+    finally:
+        for cwd in set(before.values()):
+            client.run(os.chdir, cwd)
+    assert "worst_run/" in result.report
+    assert (tmp_path / "out" / "worst_run" / "metrics.json").is_file()
+    assert not (elsewhere / "out").exists()
+
+
+def test_a_user_module_is_named_absolutely_and_its_content_fixes_the_campaign(
+    tmp_path, monkeypatch
+):
+    from eltrack.campaign import _write_manifest, check_folder
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "eltrack_example_user_plant.py").write_text(
+        (ROOT / "examples/user_plant.py").read_text()
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    Path("raising.py").write_text(RAISING_MODULE)
+    Path("raising.toml").write_text(
+        (ROOT / "examples/user_plant.toml")
+        .read_text()
+        .replace("examples/user_plant.py", "raising.py")
+    )
+    Path("spec.toml").write_text(RAISING_SPEC.format(scenario="raising.toml"))
+    campaign = load_campaign("spec.toml")
+    # The workers may have another working directory: they get the file's absolute path.
+    assert campaign.scenario.plant.module == str(tmp_path / "raising.py")
+    (tmp_path / "out").mkdir()
+    _write_manifest(tmp_path / "out", campaign, {})
+    assert check_folder("out", load_campaign("spec.toml"))
+    # The same spec over an edited model is another campaign: no resume into its folder.
+    Path("raising.py").write_text(RAISING_MODULE.replace("0.7", "0.8"))
+    with pytest.raises(CampaignError, match="the file that plant.module names has changed"):
+        check_folder("out", load_campaign("spec.toml"))

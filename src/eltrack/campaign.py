@@ -17,6 +17,7 @@ campaign loses at most the chunks in flight; the same command resumes it, after 
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
 import math
@@ -407,10 +408,26 @@ class Campaign:
             "format": FORMAT,
             "eltrack": __version__,
             "scenario": self.scenario.to_toml(),
+            # The content of the files the plant reads: an edited model is another campaign.
+            "files": {
+                key: hashlib.sha256(path.read_bytes()).hexdigest()
+                for key, path in _local_files(self.scenario).items()
+            },
             "seed": self.spec.seed,
             "vary": [p.model_dump(mode="json") for p in self.spec.vary],
             "series_every": self.spec.output.series_every,
         }
+
+
+def _local_files(scenario: Scenario) -> dict[str, Path]:
+    """The plant settings that name a file (a ship or arm parameter set, a URDF file, a
+    user's module): dotted key -> that file, as its loader would find it from here."""
+    out = {}
+    for name in ("parameters", "urdf", "module"):
+        value = getattr(scenario.plant, name, None)
+        if isinstance(value, str) and Path(value).expanduser().is_file():
+            out[f"plant.{name}"] = Path(value).expanduser().resolve()
+    return out
 
 
 def _check_parameter(p: Any, i: int, base: dict[str, Any], scenario: Scenario, label: str):
@@ -504,6 +521,11 @@ def _campaign(
     merged = {**spec.set_, **overrides}
     try:
         scenario = load_scenario(source, merged)
+        # A file named relative to this working directory is named absolutely for the
+        # workers, which may run elsewhere on this machine (a cluster of the user's own).
+        absolute = {k: str(p) for k, p in _local_files(scenario).items()}
+        if absolute:
+            scenario = scenario.with_overrides(absolute)
         scenario.build()
     except ScenarioError as exc:
         raise CampaignError(f"{label}: scenario: {exc}") from None
@@ -807,14 +829,32 @@ def check_folder(folder: str | Path, campaign: Campaign) -> bool:
             raise CampaignError(f"{manifest}: unreadable; not a campaign folder?") from None
         for key in mine:
             if stored.get(key) != mine[key]:
+                what = _difference(key, stored.get(key), mine[key])
                 raise CampaignError(
-                    f"{folder} holds another campaign ({key} differs); resume it with its own "
+                    f"{folder} holds another campaign ({what}); resume it with its own "
                     "spec and --set values, or choose another --out"
                 )
         return True
     if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
         raise CampaignError(f"{folder}: exists and is not a campaign folder; choose another --out")
     return False
+
+
+def _difference(key: str, there: Any, here: Any) -> str:
+    """What differs between a folder's fingerprint entry and this campaign's, for a message:
+    the dotted keys of a scenario or of the plant's files."""
+    if key == "scenario" and isinstance(there, str):
+        old, new = _flatten(tomllib.loads(there)), _flatten(tomllib.loads(here))
+    elif key == "files" and isinstance(there, dict):
+        old, new = there, here
+    else:
+        return f"{key} differs"
+    keys = [k for k in sorted({*old, *new}) if old.get(k) != new.get(k)]
+    if key == "files":
+        return f"the file that {', '.join(keys)} names has changed"
+    shown = [f"{k} = {old.get(k)!r} there, {new.get(k)!r} here" for k in keys[:3]]
+    more = f" and {len(keys) - 3} more" if len(keys) > 3 else ""
+    return "scenario differs: " + "; ".join(shown) + more
 
 
 def _write_manifest(folder: Path, campaign: Campaign, extra: dict[str, Any]) -> None:

@@ -347,7 +347,9 @@ def write_report(
         if shared_folder:
             # The full series (tens of megabytes) never leaves its worker; a figure task
             # elsewhere receives the thinned copy, which is what the figures plot anyway.
-            target = str(folder / "worst_run")
+            # Absolute: a worker of the user's own cluster on this machine has its own
+            # working directory.
+            target = str(folder.absolute() / "worst_run")
             # The thinning first (it takes milliseconds), so that the figures can start on
             # another worker while this one writes the data files.
             thinned = client.submit(thin, future, pure=False, priority=1)
