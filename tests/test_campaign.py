@@ -709,3 +709,33 @@ def test_a_user_module_is_named_absolutely_and_its_content_fixes_the_campaign(
     Path("raising.py").write_text(RAISING_MODULE.replace("0.7", "0.8"))
     with pytest.raises(CampaignError, match="the file that plant.module names has changed"):
         check_folder("out", load_campaign("spec.toml"))
+
+
+def test_overlapping_chunk_files_are_refused_by_name(tmp_path):
+    from eltrack.campaign import _finished_chunks
+
+    chunks = tmp_path / "chunks"
+    chunks.mkdir()
+    for name in ("runs-0000000-0000003.npz", "runs-0000004-0000007.npz"):
+        (chunks / name).touch()
+    assert [(a, b) for a, b, _ in _finished_chunks(tmp_path)] == [(0, 3), (4, 7)]
+    (chunks / "runs-0000006-0000009.npz").touch()
+    with pytest.raises(CampaignError, match=r"runs-0000006-0000009.npz and .*runs-0000004-0000007"):
+        _finished_chunks(tmp_path)
+
+
+def test_a_second_command_on_a_folder_in_use_stops_at_once(tmp_path, client):
+    from eltrack.campaign import _folder_lock, _write_manifest, check_folder
+
+    campaign = load_campaign(_spec(tmp_path, runs=4))
+    out = tmp_path / "out"
+    out.mkdir()
+    with _folder_lock(out):
+        # A lock file alone (a command stopped before its manifest) is no campaign of its own.
+        assert not check_folder(out, campaign)
+        _write_manifest(out, campaign, {})
+        with pytest.raises(CampaignError, match=f"pid {os.getpid()} on .* is running on this"):
+            run_campaign(campaign, out, client=client)
+        assert not (out / "chunks").exists()
+    # Once the first command is done, the folder is free.
+    assert run_campaign(campaign, out, client=client).runs_done_now == 4

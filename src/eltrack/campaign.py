@@ -27,7 +27,8 @@ import socket
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -769,7 +770,42 @@ def _finished_chunks(folder: Path) -> list[tuple[int, int, Path]]:
         match = _CHUNK_FILE.match(entry.name)
         if match:
             out.append((int(match.group(1)), int(match.group(2)), entry))
+    # Sorted by first run (the names are zero-padded): an overlap is with the chunk before.
+    for (_, last, before), (first, _, after) in itertools.pairwise(out):
+        if first <= last:
+            raise CampaignError(
+                f"{after} and {before} hold the same runs (from {first}): two commands wrote to "
+                f"{folder} at once? Delete one of the two files to go on"
+            )
     return out
+
+
+@contextmanager
+def _folder_lock(folder: Path) -> Iterator[None]:
+    """Hold ``folder`` for this command alone: a second command on it stops at once, instead
+    of simulating the same runs into chunk files of its own."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not on POSIX: no lock
+        yield
+        return
+    with open(folder / ".lock", "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            raise CampaignError(
+                f"{folder}: another campaign command ({holder}) is running on this folder"
+            ) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"pid {os.getpid()} on {socket.gethostname()}")
+        handle.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def _plan_chunks(pending: Sequence[int], size: int, slots: int = 1) -> list[list[int]]:
@@ -835,7 +871,10 @@ def check_folder(folder: str | Path, campaign: Campaign) -> bool:
                     "spec and --set values, or choose another --out"
                 )
         return True
-    if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
+    # A lone lock file is a command's that stopped before its manifest was written.
+    if folder.exists() and (
+        not folder.is_dir() or any(p.name != ".lock" for p in folder.iterdir())
+    ):
         raise CampaignError(f"{folder}: exists and is not a campaign folder; choose another --out")
     return False
 
@@ -1165,6 +1204,7 @@ def run_campaign(
     own_client = client is None
     cores = _local_cores()
     start = time.perf_counter()
+    lock = ExitStack()  # the folder's, from the moment it exists
     if progress:
         progress(skipped, campaign.runs, "starting workers")
     try:
@@ -1204,7 +1244,16 @@ def run_campaign(
         if folder is not None:
             # Only once there is a cluster to run on: a campaign that never started leaves
             # no folder behind.
+            folder.mkdir(parents=True, exist_ok=True)
+            lock.enter_context(_folder_lock(folder))
             _write_manifest(folder, campaign, {})
+            # Read again under the lock: a command that held the folder meanwhile may have
+            # finished runs.
+            if (now := _finished_chunks(folder)) != earlier:
+                earlier = now
+                done = {i for first, last, _ in earlier for i in range(first, last + 1)}
+                pending = [i for i in range(campaign.runs) if i not in done]
+                skipped = campaign.runs - len(pending)
         size = chunk_size or campaign.spec.chunk_size or default_chunk_size(len(pending), slots)
         threads = threads or 1
         base = campaign.scenario.model_dump(mode="python")
@@ -1307,3 +1356,4 @@ def run_campaign(
                 cluster.close(timeout=20)
             if warm_up is not None:
                 warm_up.join()
+            lock.close()
