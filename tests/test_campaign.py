@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -178,6 +179,17 @@ BAD_SPECS = [
     ('scenario = "paper_usv"', 'scenario = "no_such_scenario"', "no_such_scenario"),
     ("seed = 7", "seed = 7\ncolour = 3", "colour: unknown key"),
     ('"simulation.horizon" = 1.0', '"simulation.horizon" = -1.0', "simulation.horizon"),
+    (
+        '"simulation.horizon" = 1.0',
+        '"simulation.horizon" = 1.0\n"plant.mass_factor" = 5.0',
+        "set: plant.mass_factor: the campaign varies this key",
+    ),
+    (
+        '[[vary]]\nkey = "controller.rbf.seed"',
+        '[[vary]]\nkey = "plant.parameters"\ndistribution = "choice"\n'
+        'values = ["cybership2", "nonexistent"]\n\n[[vary]]\nkey = "controller.rbf.seed"',
+        "vary[1] (plant.parameters): value 'nonexistent': unknown ship parameter set",
+    ),
 ]
 
 
@@ -185,7 +197,7 @@ BAD_SPECS = [
 def test_a_malformed_spec_exits_2_naming_the_problem(tmp_path, old, new, message):
     path = _spec(tmp_path)
     path.write_text(path.read_text().replace(old, new, 1))
-    with pytest.raises(CampaignError, match=message.replace("[", r"\[")):
+    with pytest.raises(CampaignError, match=re.escape(message)):
         load_campaign(path)
     result = CliRunner().invoke(app, ["campaign", str(path), "--out", str(tmp_path / "o")])
     assert result.exit_code == 2
@@ -739,3 +751,20 @@ def test_a_second_command_on_a_folder_in_use_stops_at_once(tmp_path, client):
         assert not (out / "chunks").exists()
     # Once the first command is done, the folder is free.
     assert run_campaign(campaign, out, client=client).runs_done_now == 4
+
+
+def test_a_damaged_chunk_file_is_named(tmp_path, client):
+    campaign = load_campaign(_spec(tmp_path, runs=8))
+    out = tmp_path / "out"
+    run_campaign(campaign, out, client=client, report=False)
+    damaged = out / "chunks" / _chunk_files(out)[1]
+    damaged.write_bytes(damaged.read_bytes()[:2000])
+    with pytest.raises(CampaignError, match=f"{re.escape(str(damaged))}: unreadable chunk file"):
+        run_campaign(load_campaign(_spec(tmp_path, runs=12)), out, client=client, report=False)
+    damaged.write_bytes(b"")
+    result = CliRunner().invoke(app, ["campaign", str(_spec(tmp_path)), "--out", str(out)])
+    assert result.exit_code == 2 and "unreadable chunk file" in result.output, result.output
+    damaged.unlink()
+    first, last = (int(x) for x in damaged.stem.removeprefix("runs-").split("-"))
+    again = run_campaign(campaign, out, client=client, report=False)
+    assert again.runs_done_now == last - first + 1 and again.dataset.sizes["run"] == 8

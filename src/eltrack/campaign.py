@@ -27,6 +27,7 @@ import socket
 import sys
 import threading
 import time
+import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
@@ -447,11 +448,13 @@ def _check_parameter(p: Any, i: int, base: dict[str, Any], scenario: Scenario, l
         kind = "a list" if isinstance(current, list) else "text"
         raise CampaignError(f"{where}: is {kind}; use choice or grid (or index a list entry)")
     if isinstance(p, (Choice, Grid)):
+        # Built, not only validated: a ship parameter set that does not exist, say, is found
+        # here rather than as a campaign of invalid runs.
         for value in p.values:
             try:
-                scenario.with_overrides(_overrides(base, {p.key: value}))
-            except ScenarioError as exc:
-                msg = str(exc).split(": ", 1)[-1]
+                scenario.with_overrides(_overrides(base, {p.key: value})).build()
+            except (ScenarioError, ValueError, FileNotFoundError) as exc:
+                msg = str(exc).split(": ", 1)[-1] if isinstance(exc, ScenarioError) else str(exc)
                 raise CampaignError(f"{where}: value {value!r}: {msg}") from None
 
 
@@ -510,6 +513,9 @@ def _campaign(
     spec: CampaignSpec, label: str, text: str, folder: Path, overrides: dict[str, Any]
 ) -> Campaign:
     varied = {p.key.split("[")[0] for p in spec.vary}
+    for key in spec.set_:
+        if key.split("[")[0] in varied:
+            raise CampaignError(f"{label}: set: {key}: the campaign varies this key")
     for key in overrides:
         if key.split("[")[0] in varied:
             raise CampaignError(f"--set {key}: the campaign varies this key")
@@ -979,8 +985,15 @@ def _as_read(ds: xr.Dataset, path: Path | None = None) -> xr.Dataset:
 
 
 def _load_chunk(path: Path) -> xr.Dataset:
-    with np.load(path, allow_pickle=False) as archive:
-        return _chunk_dataset(archive, json.loads(str(archive["layout"])))
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            return _chunk_dataset(archive, json.loads(str(archive["layout"])))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        # Written whole or not at all, so damaged afterwards (a disk, a copy, a hand).
+        raise CampaignError(
+            f"{path}: unreadable chunk file ({type(exc).__name__}: {exc}); delete it and run "
+            "the command again to redo its runs"
+        ) from None
 
 
 def _combine(parts: list[xr.Dataset], campaign: Campaign) -> xr.Dataset:
@@ -1274,6 +1287,9 @@ def run_campaign(
             futures[fut] = (block[0], block[-1])
         if progress:
             progress(skipped, campaign.runs, "compiling on the workers")
+        # Earlier sessions' chunks, read while the workers start on the pending ones: a
+        # damaged file stops the command now, not after the simulations.
+        parts += [_load_chunk(path) for first, _, path in earlier if first < campaign.runs]
         compile_s: dict[str, float] = {}
         failed: list[str] = []
         done_now = 0
@@ -1302,8 +1318,6 @@ def run_campaign(
                 fut.cancel()
             raise
         wall_s = time.perf_counter() - start
-        # Earlier sessions' chunks are read from their files.
-        parts += [_load_chunk(path) for first, _, path in earlier if first < campaign.runs]
         ds = _combine(parts, campaign)
         result = CampaignRun(
             dataset=ds,
