@@ -210,3 +210,73 @@ def test_kept_inverse_follows_the_estimate(controller, plant, reference, rng):
             np.testing.assert_array_equal(kept[1], fresh[1])
         else:
             assert kept[0] == SINGULAR_C2 and kept[2] == fresh[2]
+
+
+def _spd(rng, n, scale):
+    a = rng.normal(size=(n, n))
+    return scale * (a @ a.T + n * np.eye(n))
+
+
+@pytest.mark.parametrize("z2_scale", [0.05, 3.0])  # inside the dead-zone, and outside it
+def test_leakage_adds_ioannous_sigma_modification_to_every_rate(
+    plant, network, reference, rng, z2_scale
+):
+    # -σ_L Γ (θ̂ - θ̂(0)) on each estimate, with its own (here full, non-diagonal) rate Γ,
+    # on top of the paper's rates: zero inside the dead-zone, (17)-(21) outside.
+    G1, G2 = _spd(rng, 3, 1e-4), _spd(rng, 3, 2e-4)
+    GW = rng.uniform(1.0, 10.0, size=Q)
+    init = dict(
+        C1_hat_init=rng.normal(scale=0.1, size=(3, 3)),
+        C2_hat_init=plant.nominal_inverse_inertia + rng.normal(scale=0.002, size=(3, 3)),
+        W_hat_init=rng.uniform(0, 0.1, size=Q),
+        lambda_tau_init=0.002,
+        lambda_d_init=0.05,
+    )
+    gains = dict(Gamma_C1=G1, Gamma_C2=G2, Gamma_W=GW, gamma_tau=2e-3, gamma_d=5e-4, **init)
+    leak = 0.3
+    paper = ranb_controller(3, network, **gains)
+    leaky = ranb_controller(3, network, leakage=leak, **gains)
+    for _ in range(20):
+        t = rng.uniform(0, 100)
+        ref = reference(t)
+        p = ref[0] + rng.normal(scale=0.2, size=3)
+        alpha = -6.0 * (p - ref[0]) + ref[1]
+        direction = rng.normal(size=3)
+        v = alpha + direction / np.linalg.norm(direction) * z2_scale * rng.uniform(0.5, 1.0)
+        C1, C2, W, lt, ld = _random_state(rng, plant)
+        s0, tau0, rates0, out0 = _evaluate(paper, t, p, v, ref, C1, C2, W, lt, ld)
+        s1, tau1, rates1, out1 = _evaluate(leaky, t, p, v, ref, C1, C2, W, lt, ld)
+        assert s0 == s1 == OK
+        np.testing.assert_array_equal(tau1, tau0)  # the force is the paper's
+        assert (np.linalg.norm(out0[3:6]) > 0.35) == (z2_scale > 0.35)
+        leakage = -leak * np.concatenate(
+            [
+                (G1 @ (C1 - init["C1_hat_init"])).ravel(),
+                (G2 @ (C2 - init["C2_hat_init"])).ravel(),
+                GW * (W - init["W_hat_init"]),
+                [2e-3 * (lt - 0.002), 5e-4 * (ld - 0.05)],
+            ]
+        )
+        np.testing.assert_allclose(rates1, rates0 + leakage, rtol=1e-12, atol=1e-18)
+
+
+def test_leakage_holds_the_estimates_near_their_start_on_the_paper_run():
+    from eltrack import compute_metrics, load_scenario, run_scenario
+
+    runs = {
+        leak: compute_metrics(
+            run_scenario(
+                load_scenario("paper_usv", {"simulation.horizon": 40.0, "controller.leakage": leak})
+            )
+        )
+        for leak in (0.0, 0.5)
+    }
+    paper, leaky = runs[0.0], runs[0.5]
+    assert leaky["status"] == paper["status"] == "ok"
+    # Ŵ(0) = 0. The paper's law adapts in the first seconds only, then keeps its weights (the
+    # dead-zone); with the leakage they decay at σ_L Γ_W = 3.5 /s from then on, to nothing by
+    # 40 s, while the tracking stays within millimetres.
+    assert paper["W_hat_norm_final"] > 0.005
+    assert leaky["W_hat_norm_final"] < 1e-9 * paper["W_hat_norm_final"]
+    assert leaky["W_hat_norm_max"] < paper["W_hat_norm_max"]
+    assert leaky["rms_z1"] < 2 * paper["rms_z1"] < 0.01

@@ -442,6 +442,9 @@ class RanbControllerConfig(_Section):
     use_psi: bool = True
     # 0: the paper's law. In (0, 1): the guarded variant, |f| <= loop_guard (notes §5).
     loop_guard: float = Field(0.0, ge=0.0, lt=1.0)
+    # 0: the paper's law. σ_L > 0: Ioannou's σ-modification (leakage) on every estimate
+    # (notes §4), not the paper's "sigma" (the dead-zone width above).
+    leakage: float = Field(0.0, ge=0.0)
     rbf: RBFConfig = RBFConfig()
 
     _check_gains = field_validator("K1", "K2", "Gamma_W", "Gamma_C1", "Gamma_C2")(_positive_gain)
@@ -475,6 +478,7 @@ class RanbControllerConfig(_Section):
             adapt=self.adapt,
             use_psi=self.use_psi,
             loop_guard=self.loop_guard,
+            leakage=self.leakage,
         )
 
 

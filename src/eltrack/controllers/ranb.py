@@ -2,7 +2,8 @@
 
 Errors (8), (13), (14); the control law and robust term (16) with the algebraic loop in Ψ
 solved exactly (notes §3); the adaptive laws (17)-(21) with their dead-zone |z2| <= σ
-(notes §4: what the paper calls sigma-modification).
+(notes §4: what the paper calls sigma-modification). Ioannou's σ-modification, the leakage
+-σ_L Γ (θ̂ - θ̂(0)) on every estimate, is a separate option (``leakage``, off by default).
 
 Controller state: ``[Ĉ1 (n*n, row-major), Ĉ2 (n*n), Ŵ (q), λ̂_τ, λ̂_d]``.
 """
@@ -23,8 +24,8 @@ from .base import LOOP_GAIN, OK, SINGULAR_C2, Controller, StateBlock, gain_matri
 __all__ = ["loop_root", "ranb_controller", "ranb_kernel", "ranb_monitor", "solve_loop"]
 
 # Header of the parameter vector.
-_N, _Q, _SIGMA, _GTAU, _GD, _USE_NET, _ADAPT, _USE_PSI, _RCOND, _GUARD = range(10)
-_HEADER = 10
+_N, _Q, _SIGMA, _GTAU, _GD, _USE_NET, _ADAPT, _USE_PSI, _RCOND, _GUARD, _LEAK = range(11)
+_HEADER = 11
 
 
 @njit(cache=True, inline="always")
@@ -80,6 +81,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     qp = padded_nodes(q)  # row length of the packed network (nn/rbf.py)
     oCen = oGW + q
     oW2 = oCen + qp * 2 * n
+    oInit = oW2 + qp  # the initial estimates, which the leakage pulls toward
     # Offsets into the controller state.
     oC1 = 0
     oC2 = nn
@@ -191,20 +193,44 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     # (17)-(21): every rate vanishes inside the dead-zone |z2| <= σ (notes §4).
     active = adapt and nz2 > sigma
     out[om + 5] = 1.0 if active else 0.0
+    leak = params[_LEAK] if adapt else 0.0
     if not active:
         for i in range(cs_dot.shape[0]):
             cs_dot[i] = 0.0
-        return OK
-    matvec_at(params, oGC1, out, oz2, work, w_tmp, n)
-    matvec_at(params, oGC2, out, oz2, work, w_tmp2, n)
-    for i in range(n):
-        for j in range(n):
-            cs_dot[oC1 + i * n + j] = -work[w_tmp + i] * v[j]  # (17)
-            cs_dot[oC2 + i * n + j] = work[w_tmp2 + i] * tau[j]  # (18)
-    for k in range(q):
-        cs_dot[oW + k] = params[oGW + k] * work[w_h + k] * nz2 if use_net else 0.0  # (19)
-    cs_dot[2 * nn + q] = params[_GTAU] * nz2 * ntau  # (20)
-    cs_dot[2 * nn + q + 1] = params[_GD] * nz2  # (21)
+        if leak == 0.0:
+            return OK
+    else:
+        matvec_at(params, oGC1, out, oz2, work, w_tmp, n)
+        matvec_at(params, oGC2, out, oz2, work, w_tmp2, n)
+        for i in range(n):
+            for j in range(n):
+                cs_dot[oC1 + i * n + j] = -work[w_tmp + i] * v[j]  # (17)
+                cs_dot[oC2 + i * n + j] = work[w_tmp2 + i] * tau[j]  # (18)
+        for k in range(q):
+            cs_dot[oW + k] = params[oGW + k] * work[w_h + k] * nz2 if use_net else 0.0  # (19)
+        cs_dot[2 * nn + q] = params[_GTAU] * nz2 * ntau  # (20)
+        cs_dot[2 * nn + q + 1] = params[_GD] * nz2  # (21)
+    if leak > 0.0:
+        # Notes §4: Ioannou's σ-modification, -σ_L Γ (θ̂ - θ̂(0)) on each estimate with its own
+        # rate Γ, inside the dead-zone too. Toward the initial estimate rather than zero: Ĉ2
+        # pulled toward 0 would make the law (16) singular.
+        for i in range(n):
+            for j in range(n):
+                d1 = 0.0
+                d2 = 0.0
+                for k in range(n):
+                    d1 += params[oGC1 + i * n + k] * (
+                        cs[oC1 + k * n + j] - params[oInit + k * n + j]
+                    )
+                    d2 += params[oGC2 + i * n + k] * (
+                        cs[oC2 + k * n + j] - params[oInit + nn + k * n + j]
+                    )
+                cs_dot[oC1 + i * n + j] -= leak * d1
+                cs_dot[oC2 + i * n + j] -= leak * d2
+        for k in range(q):
+            cs_dot[oW + k] -= leak * params[oGW + k] * (cs[oW + k] - params[oInit + 2 * nn + k])
+        cs_dot[2 * nn + q] -= leak * params[_GTAU] * (lam_tau - params[oInit + 2 * nn + q])
+        cs_dot[2 * nn + q + 1] -= leak * params[_GD] * (lam_d - params[oInit + 2 * nn + q + 1])
     return OK
 
 
@@ -250,6 +276,7 @@ def ranb_controller(
     adapt: bool = True,
     use_psi: bool = True,
     loop_guard: float = 0.0,
+    leakage: float = 0.0,
     rcond_min: float = 1e-12,
     name: str = "ranb",
 ) -> Controller:
@@ -282,6 +309,11 @@ def ranb_controller(
         0 (the paper's law) or a bound g in (0, 1): Ψ then uses ``min(λ̂_τ, g / |b|)`` in place
         of λ̂_τ, so the loop gain |f| of notes §3 never exceeds g. A named variant of the
         law, never the default.
+    leakage : float
+        0 (the paper's law) or σ_L > 0: Ioannou's σ-modification added to every adaptive law,
+        ``-σ_L Γ (θ̂ - θ̂(0))`` with the estimate's own rate Γ (Γ_C1, Γ_C2, Γ_W, γ_τ, γ_d),
+        inside the dead-zone too (notes §4). It bounds the estimates without a persistently
+        exciting reference, at the price of a bias toward the initial estimates.
     rcond_min : float
         Ĉ2 counts as singular when its reciprocal condition number falls to this value.
     name : str
@@ -296,6 +328,8 @@ def ranb_controller(
             raise ValueError(f"{label} must be positive, got {value}")
     if not (np.isfinite(loop_guard) and 0.0 <= loop_guard < 1.0):
         raise ValueError(f"loop_guard must be 0 (off) or in (0, 1), got {loop_guard}")
+    if not (np.isfinite(leakage) and leakage >= 0.0):
+        raise ValueError(f"leakage must be 0 (off) or positive, got {leakage}")
     q = network.nodes
     K1m = gain_matrix(K1, n, "K1")
     K2m = gain_matrix(K2, n, "K2")
@@ -334,6 +368,8 @@ def ranb_controller(
     header[_USE_PSI] = float(use_psi)
     header[_RCOND] = rcond_min
     header[_GUARD] = loop_guard
+    header[_LEAK] = leakage
+    state0 = np.concatenate([C1_0.ravel(), C2_0.ravel(), W0, [lambda_tau_init, lambda_d_init]])
     params = np.concatenate(
         [
             header,
@@ -343,9 +379,9 @@ def ranb_controller(
             GC2.ravel(),
             GW,
             network.packed(),
+            state0,
         ]
     )
-    state0 = np.concatenate([C1_0.ravel(), C2_0.ravel(), W0, [lambda_tau_init, lambda_d_init]])
     blocks = (
         StateBlock("C1_hat", (n, n), ("row", "col"), "estimate of C1 (eq. 17)", "1/s"),
         # Ĉ2 estimates the inverse inertia: entry (i, j) is in units of p_i/s^2 per unit of
@@ -379,5 +415,6 @@ def ranb_controller(
             "adapt": adapt,
             "use_psi": use_psi,
             "loop_guard": loop_guard,
+            "leakage": leakage,
         },
     )
