@@ -102,6 +102,13 @@ def test_rows_carry_the_metrics_of_their_run(comparison):
             rtol=1e-14,
         )
         assert ds.attrs["controller"] == run.name
+        # The fraction of steps the law adapted: from the recorded monitor for the paper's
+        # law; none (null) for a controller that has no adaptation at all.
+        adapting = run.metrics["adapting_fraction"]
+        if run.name.startswith("ranb") or run.name == "adaptive_backstepping":
+            assert adapting == pytest.approx(ds.adapting.values.mean(), abs=1e-3)
+        else:
+            assert adapting is None and np.isnan(ds.adapting.values).all()
 
 
 def test_compare_writes_its_files(comparison, tmp_path):

@@ -127,7 +127,10 @@ def metrics_from_accumulators(
             continue
         out[f"{name}_final"] = _finite_or_none(mon_final[j])
         out[f"{name}_max"] = _finite_or_none(mon_max[j])
-    out["adapting_fraction"] = float(acc[ACC_N_ADAPT] / n_all) if n_all > 0 else None
+    # A controller without adaptation reports its "adapting" monitor as NaN: no fraction (null),
+    # rather than the 0 the count of its NaN > 0.5 samples would give.
+    adapts = np.isfinite(mon_final[MONITORS.index("adapting")])
+    out["adapting_fraction"] = float(acc[ACC_N_ADAPT] / n_all) if n_all > 0 and adapts else None
     out["window"] = {
         "start": float(late_start),
         "end": float(end_time),
