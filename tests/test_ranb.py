@@ -73,16 +73,21 @@ def test_loop_is_solved_exactly(controller, plant, network, reference, rng):
         assert np.linalg.norm(residual) <= 1e-12 * (1 + np.linalg.norm(C2 @ tau))
 
 
+def _at_z2(rng, reference, scale, low, high):
+    """A time, its reference, and a state p, v whose z2 (K1 = 6) has |z2| in [low, high)."""
+    t = rng.uniform(0, 100)
+    ref = reference(t)
+    p = ref[0] + rng.normal(scale=scale, size=3)
+    alpha = -6.0 * (p - ref[0]) + ref[1]
+    direction = rng.normal(size=3)
+    return t, ref, p, alpha + direction / np.linalg.norm(direction) * rng.uniform(low, high)
+
+
 def test_rates_vanish_inside_dead_zone(controller, plant, reference, rng):
     for _ in range(20):
-        t = rng.uniform(0, 100)
-        ref = reference(t)
-        p = ref[0] + rng.normal(scale=0.5, size=3)
-        alpha = -6.0 * (p - ref[0]) + ref[1]
-        direction = rng.normal(size=3)
-        z2 = direction / np.linalg.norm(direction) * rng.uniform(0, 0.35)
+        t, ref, p, v = _at_z2(rng, reference, 0.5, 0.0, 0.35)
         C1, C2, W, lt, ld = _random_state(rng, plant)
-        status, _, rates, out = _evaluate(controller, t, p, alpha + z2, ref, C1, C2, W, lt, ld)
+        status, _, rates, out = _evaluate(controller, t, p, v, ref, C1, C2, W, lt, ld)
         assert status == OK and np.linalg.norm(out[3:6]) <= 0.35
         assert np.all(rates == 0.0)
 
@@ -237,12 +242,7 @@ def test_leakage_adds_ioannous_sigma_modification_to_every_rate(
     paper = ranb_controller(3, network, **gains)
     leaky = ranb_controller(3, network, leakage=leak, **gains)
     for _ in range(20):
-        t = rng.uniform(0, 100)
-        ref = reference(t)
-        p = ref[0] + rng.normal(scale=0.2, size=3)
-        alpha = -6.0 * (p - ref[0]) + ref[1]
-        direction = rng.normal(size=3)
-        v = alpha + direction / np.linalg.norm(direction) * z2_scale * rng.uniform(0.5, 1.0)
+        t, ref, p, v = _at_z2(rng, reference, 0.2, 0.5 * z2_scale, z2_scale)
         C1, C2, W, lt, ld = _random_state(rng, plant)
         s0, tau0, rates0, out0 = _evaluate(paper, t, p, v, ref, C1, C2, W, lt, ld)
         s1, tau1, rates1, out1 = _evaluate(leaky, t, p, v, ref, C1, C2, W, lt, ld)
