@@ -68,3 +68,41 @@ def test_stop_is_an_exception_that_keeps_the_estimates(plant, network, reference
     with pytest.raises(ControllerStoppedError, match="loop gain"):
         stepper.step(0.0, [5.0, 0.0, np.pi / 2], [0.0, 0.0, 0.0])
     np.testing.assert_array_equal(stepper.state, before)
+
+
+def _polar_arm(scale: float):
+    # The polar arm of examples/user_plant.py in plain numpy, its inertia scaled.
+    def inertia(p):
+        return scale * np.array([[0.5 + 2.0 * p[1] ** 2, 0.0], [0.0, 2.0]])
+
+    def coriolis(p, v):
+        return np.array([[2.0 * p[1] * v[1], 2.0 * p[1] * v[0]], [-2.0 * p[1] * v[0], 0.0]])
+
+    def gravity(p):
+        return np.array([19.62 * p[1] * np.cos(p[0]), 19.62 * np.sin(p[0])])
+
+    return inertia, coriolis, gravity
+
+
+def test_each_numpy_model_steps_with_its_own_computed_torque():
+    # Computed torque over a user's numpy model: its kernel calls the model's run-time
+    # wrappers, so the stepper over it must not share a cached compile with another model's.
+    from eltrack import computed_torque_controller, el_plant, sinusoid_reference
+    from eltrack.specialize import cacheable
+
+    reference = sinusoid_reference(offset=[0.3, 0.8], amplitude=[0.5, 0.2],
+                                   angular_frequency=[0.7, 1.1])  # fmt: skip
+    plant = el_plant(*_polar_arm(1.0), initial_position=[0.3, 0.8])
+    p, v = np.array([0.7, 0.8]), np.zeros(2)
+    forces = []
+    for scale in (10.0, 1.0):
+        model = el_plant(*_polar_arm(scale), initial_position=[0.3, 0.8])
+        controller = computed_torque_controller(plant, model=model)
+        assert not cacheable((controller.kernel,))
+        _, tau, _, _ = controller.evaluate(
+            1.0, p, v, np.concatenate(reference(1.0)), controller.initial_state
+        )
+        stepped = ControllerStepper(controller, reference, dt=1e-3).step(1.0, p, v)
+        np.testing.assert_array_equal(stepped, tau)
+        forces.append(tau)
+    assert not np.allclose(forces[0], forces[1])

@@ -40,8 +40,29 @@ def _importable(fn: Any) -> bool:
 
 
 def cacheable(kernels: tuple[Any, ...]) -> bool:
-    """Whether every kernel is a numba dispatcher of an importable module-level function."""
-    return all(hasattr(k, "py_func") and _importable(k) for k in kernels)
+    """Whether every kernel is a numba dispatcher of an importable module-level function, and
+    so is every compiled function it names, all the way down.
+
+    The digest of a specialized copy names its kernels by qualified name and module source. A
+    kernel specialized in turn over run-time functions (computed torque over a user's numpy
+    model: the model's objmode views are closures) has an importable name of its own while
+    what it calls does not: two different models would then share one cache entry.
+    """
+    seen: set[int] = set()
+    return all(_cacheable(k, seen) for k in kernels)
+
+
+def _cacheable(fn: Any, seen: set[int]) -> bool:
+    if not (hasattr(fn, "py_func") and _importable(fn)):
+        return False
+    py = fn.py_func
+    for name in py.__code__.co_names:
+        value = py.__globals__.get(name)
+        if hasattr(value, "py_func") and id(value) not in seen:
+            seen.add(id(value))
+            if not _cacheable(value, seen):
+                return False
+    return True
 
 
 @lru_cache(maxsize=1)
