@@ -634,3 +634,80 @@ def test_uncertainty_factors_scale_equation_1_exactly(rng, compiled):
         force = tau - f_v * _dense_coriolis(p, v) @ v - f_g * _dense_gravity(p)
         expected = np.linalg.solve(f_d * _dense_inertia(p), force)
         np.testing.assert_allclose(plant.derivative(0.0, x, tau)[3:], expected, rtol=1e-12)
+
+
+def test_a_compiled_model_that_goes_wrong_mid_run_stops_the_run():
+    # The initial check cannot see what a compiled function returns later: an array of
+    # another shape must stop the run, not be read out of bounds.
+    from eltrack import RBFNetwork, ranb_controller, simulate
+    from eltrack.controllers.base import MODEL_RAISED
+
+    module = load_user_module(str(EXAMPLE))
+
+    @njit
+    def inertia_3x3_later(p):
+        if p[0] > 0.55:
+            return 7.0 * np.eye(3)
+        return np.array([[0.5 + 2.0 * p[1] * p[1], 0.0], [0.0, 2.0]])
+
+    @njit
+    def gravity_short_later(p):
+        if p[0] > 0.55:
+            return np.zeros(1)
+        return np.array([19.62 * p[1] * np.cos(p[0]), 19.62 * np.sin(p[0])])
+
+    D, V, G = module.inertia_jit, module.coriolis_jit, module.gravity_jit
+    cases = [
+        ((inertia_3x3_later, V, G), MODEL_RAISED, "inertia returned an array of the wrong shape"),
+        ((D, V, gravity_short_later), MODEL_RAISED, "gravity returned an array of the wrong shape"),
+    ]
+    reference = sinusoid_reference(**module.REFERENCE)
+    network = RBFNetwork.uniform_box(10, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
+    for terms, code, message in cases:
+        plant = el_plant(*terms, initial_position=[0.3, 0.8])
+        controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05,
+                                     C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
+        ds = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
+        assert ds.attrs["status_code"] == code and message in ds.attrs["status"], terms
+        # theta passes 0.55 rad about 0.76 s in (0.3 + 0.5 sin 0.7 t).
+        assert 0.6 < ds.attrs["stop_time"] < 0.9
+
+
+def test_an_evaluate_that_skips_a_term_later_stops_the_run():
+    # A PythonModel of the user's own whose evaluate stops writing G once theta > 0.55: the
+    # buffer it fills is NaN at every call, so the run stops instead of reading stale memory.
+    from eltrack import RBFNetwork, ranb_controller, simulate
+    from eltrack.controllers.base import NONFINITE_STATE
+    from eltrack.plants.el import PythonModel, model_plant
+
+    module = load_user_module(str(EXAMPLE))
+
+    class Forgetful(PythonModel):
+        n = 2
+        name = "forgetful"
+
+        def evaluate(self, t, x, buf):
+            p, v = np.array(x[:2]), np.array(x[2:4])
+            buf[:4] = module.inertia(p).ravel()
+            buf[4:6] = module.coriolis(p, v) @ v
+            if p[0] <= 0.55:
+                buf[6:8] = module.gravity(p)
+            buf[8:10] = 0.0
+
+        def inertia(self, p):
+            return module.inertia(p)
+
+        def coriolis(self, p, v):
+            return module.coriolis(p, v)
+
+        def gravity(self, p):
+            return module.gravity(p)
+
+    plant = model_plant(Forgetful(), [0.3, 0.8])
+    network = RBFNetwork.uniform_box(10, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
+    controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05,
+                                 C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
+    reference = sinusoid_reference(**module.REFERENCE)
+    ds = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
+    assert ds.attrs["status_code"] == NONFINITE_STATE
+    assert 0.6 < ds.attrs["stop_time"] < 0.9
