@@ -145,6 +145,10 @@ BAD = [
     (["--set", "simulation.horizon=1", "--set", "simulation.dt=1e-320"], "simulation.horizon"),
     (["--set", "controller.rbf.seed=-1"], "controller.rbf.seed"),
     (["--set", "plant.initial_position[1]=0.5"], "a list is set whole"),
+    (
+        ["--set", "controller.rbf.position_box=[-1e308, 1e308]"],
+        "RBF box: the bounds and the box's size must be finite",
+    ),
 ]
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from eltrack.nn.rbf import RBFNetwork, exp_nonpositive
 
@@ -41,3 +42,20 @@ def test_uniform_box_is_seeded_and_in_box():
     assert not np.array_equal(a.centers, c.centers)
     assert np.all(np.abs(a.centers[:, 0]) <= 10) and np.all(np.abs(a.centers[:, 1]) <= 2)
     assert np.all(a.widths == 3.0)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ((5.0, [-1, -1], [1, 1]), "nodes must be an integer"),
+        ((0, [-1, -1], [1, 1]), "at least one node"),
+        ((5, [-1, -1], [1, 1, 1]), "vectors of one length"),
+        ((5, -1.0, 1.0), "vectors of one length"),
+        ((5, [-1, np.nan], [1, 1]), "must be finite"),
+        ((5, [-1e308, -1], [1e308, 1]), "the box's size must be finite"),
+        ((5, [1, -1], [-1, 1]), "upper bound must be at least"),
+    ],
+)
+def test_a_bad_box_is_named(args, message):
+    with pytest.raises(ValueError, match=message):
+        RBFNetwork.uniform_box(*args, 1.0, 0)

@@ -651,7 +651,9 @@ def _in_section(section: str, fn: Any, *args: Any) -> Any:
         return fn(*args)
     except ScenarioError:
         raise
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, ArithmeticError) as exc:
+        # ArithmeticError: a value within its type's range whose arithmetic overflows (a box
+        # of 1e308 on each side) is bad input like any other.
         msg = str(exc)
         raise ScenarioError(
             f"{section}.{msg}" if ":" in msg.split()[0] else f"{section}: {msg}"

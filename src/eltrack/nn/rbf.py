@@ -186,8 +186,20 @@ class RBFNetwork:
         """
         lower = np.asarray(lower, dtype=np.float64)
         upper = np.asarray(upper, dtype=np.float64)
+        if isinstance(nodes, bool) or not isinstance(nodes, (int, np.integer)):
+            raise ValueError(f"nodes must be an integer, got {nodes!r}")
         if nodes < 1:
             raise ValueError("the network needs at least one node")
+        if lower.ndim != 1 or lower.shape != upper.shape:
+            raise ValueError(
+                f"RBF box: lower and upper must be vectors of one length, got shapes "
+                f"{lower.shape} and {upper.shape}"
+            )
+        # numpy draws from [lower, upper) through upper - lower, which must be finite too.
+        with np.errstate(over="ignore"):
+            size = upper - lower
+        if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(size))):
+            raise ValueError("RBF box: the bounds and the box's size must be finite")
         if np.any(upper < lower):
             raise ValueError("RBF box: every upper bound must be at least its lower bound")
         rng = np.random.default_rng(seed)
