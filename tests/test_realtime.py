@@ -51,12 +51,41 @@ def test_bad_measurements_are_named(controller, reference):
     stepper = ControllerStepper(controller, reference, dt=1e-3)
     with pytest.raises(ValueError, match="p is not finite"):
         stepper.step(0.0, [np.nan, 0.0, 0.0], [0.0, 0.0, 0.0])
-    with pytest.raises(ValueError, match="v must have shape"):
+    with pytest.raises(ValueError, match=r"v: expected 3 entries, got shape \(2,\)"):
         stepper.step(0.0, [5.0, 0.0, 0.0], [0.0, 0.0])
     with pytest.raises(ValueError, match="t is not finite"):
         stepper.step(float("nan"), [5.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="t must be a number, got None"):
+        stepper.step(None, [5.0, 0.0, 0.0], [0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="dt must be positive"):
         ControllerStepper(controller, reference, dt=0.0)
+    with pytest.raises(ValueError, match="dt must be a number, got 'fast'"):
+        ControllerStepper(controller, reference, dt="fast")
+    # Each step advances the estimates by dt: a sample given twice, or out of order, is an
+    # error, and leaves them as they were.
+    stepper.step(0.0, [5.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    before = stepper.state.copy()
+    for t in (0.0, -1e-3):
+        with pytest.raises(ValueError, match=f"t = {t:g} s is not after the previous step's"):
+            stepper.step(t, [5.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(stepper.state, before)
+    stepper.step(1e-3, [5.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+
+
+def test_plant_helpers_check_their_arguments(plant):
+    # The compiled kernels index without bounds checks: a short vector is refused, by name.
+    from eltrack.realtime import ControllerStepper
+
+    with pytest.raises(ValueError, match=r"x: expected 6 entries, got shape \(2,\)"):
+        plant.derivative(0.0, np.zeros(2), np.zeros(3))
+    with pytest.raises(ValueError, match=r"tau: expected 3 entries"):
+        plant.derivative(0.0, plant.initial_state, np.zeros(2))
+    with pytest.raises(ValueError, match=r"x: expected 6 entries"):
+        plant.generalized(np.zeros(2))
+    with pytest.raises(ValueError, match=r"p: expected 3 entries"):
+        plant.el_matrices(np.zeros(2), np.zeros(3))
+    with pytest.raises(ValueError, match=r"tau: expected 3 entries"):
+        ControllerStepper.actuator_force(plant, plant.initial_state, [1.0, 2.0])
 
 
 def test_stop_is_an_exception_that_keeps_the_estimates(plant, network, reference):

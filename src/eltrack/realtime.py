@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from .controllers.base import NONFINITE_CONTROL, OK, STATUS_MESSAGES, Controller
+from .plants.base import vector
 from .references import Reference
 from .sim.borrow import borrow
 from .specialize import cacheable, specialize
@@ -68,6 +69,13 @@ def _compiled_step(
     return njit(cache=cacheable(kernels), nogil=True)(specialize(_step_template, space))
 
 
+def _number(value: Any, label: str) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label} must be a number, got {value!r}") from None
+
+
 class ControllerStoppedError(RuntimeError):
     """The law cannot produce a force at this sample (singular Ĉ2, loop gain >= 1, ...)."""
 
@@ -92,6 +100,7 @@ class ControllerStepper:
     """
 
     def __init__(self, controller: Controller, reference: Reference, dt: float) -> None:
+        dt = _number(dt, "dt")
         if not (np.isfinite(dt) and dt > 0.0):
             raise ValueError(f"dt must be positive, got {dt}")
         if reference.n != controller.n:
@@ -115,6 +124,7 @@ class ControllerStepper:
         self._ref = np.zeros(3 * n)
         self._tau = np.zeros(n)
         self._out = np.zeros(controller.out_size)
+        self._last_t = -np.inf
 
     def step(self, t: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Generalized force for the measured ``(p, v)`` at time ``t``; advances the estimates.
@@ -127,18 +137,21 @@ class ControllerStepper:
         Raises
         ------
         ValueError
-            A measurement of the wrong shape or not finite, or a time that is not finite.
+            A measurement of the wrong shape or not finite, or a time that is not finite or
+            not later than the previous step's (each step advances the estimates by ``dt``:
+            a sample given twice would advance them twice).
         ControllerStoppedError
             The law cannot produce a bounded force here; the estimates are left unchanged.
         """
         n = self.controller.n
+        t = _number(t, "t")
         if not np.isfinite(t):
             raise ValueError(f"t is not finite: {t}")
-        p = np.ascontiguousarray(p, dtype=np.float64)
-        v = np.ascontiguousarray(v, dtype=np.float64)
+        if not t > self._last_t:
+            raise ValueError(f"t = {t:g} s is not after the previous step's t = {self._last_t:g} s")
+        p = vector(p, n, "p")
+        v = vector(v, n, "v")
         for name, arr in (("p", p), ("v", v)):
-            if arr.shape != (n,):
-                raise ValueError(f"{name} must have shape ({n},), got {arr.shape}")
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name} is not finite: {arr}")
         status = self._fn(
@@ -158,13 +171,15 @@ class ControllerStepper:
         if status != OK:
             what = STATUS_MESSAGES.get(int(status), f"status {status}")
             raise ControllerStoppedError(f"t = {t:g} s: {what} (value {self._out[-1]:.6g})")
+        self._last_t = t
         return self._tau.copy()
 
     @staticmethod
     def actuator_force(plant: Any, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """The force ``plant``'s actuators apply for generalized force ``tau`` at state ``x``."""
         u = np.empty(plant.actuator_size)
-        plant.actuator(np.asarray(x, float), np.asarray(tau, float), plant.params, u)
+        x = vector(x, plant.state_size, "x")
+        plant.actuator(x, vector(tau, plant.n, "tau"), plant.params, u)
         return u
 
     @property

@@ -35,7 +35,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Plant", "StateGroup", "check_factors", "load_parameter_data"]
+__all__ = ["Plant", "StateGroup", "check_factors", "load_parameter_data", "vector"]
 
 
 def check_factors(mass_factor: float, **others: float) -> None:
@@ -82,6 +82,15 @@ def load_parameter_data(source: str | Path, what: str) -> dict[str, Any]:
             raise FileNotFoundError(f"unknown {what} parameter set {source!r}")
         text = ref.read_text()
     return tomllib.loads(text)
+
+
+def vector(value: Any, size: int, label: str) -> np.ndarray:
+    """``value`` as a contiguous float64 vector of ``size`` entries, or a ValueError naming
+    ``label``: the compiled kernels index their arguments without bounds checks."""
+    arr = np.ascontiguousarray(value, dtype=np.float64)
+    if arr.shape != (size,):
+        raise ValueError(f"{label}: expected {size} entries, got shape {arr.shape}")
+    return arr
 
 
 @dataclass(frozen=True)
@@ -163,14 +172,15 @@ class Plant:
     def derivative(self, t: float, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Evaluate the equations of motion once (convenience for tests and users)."""
         xdot = np.empty(self.state_size)
-        self.rhs(float(t), np.asarray(x, float), np.asarray(tau, float), self.params, xdot)
+        x = vector(x, self.state_size, "x")
+        self.rhs(float(t), x, vector(tau, self.n, "tau"), self.params, xdot)
         return xdot
 
     def generalized(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Generalized ``(p, v)`` of a native state."""
         p = np.empty(self.n)
         v = np.empty(self.n)
-        self.output(np.asarray(x, float), self.params, p, v)
+        self.output(vector(x, self.state_size, "x"), self.params, p, v)
         return p, v
 
     def el_matrices(self, p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -181,8 +191,8 @@ class Plant:
         D = np.empty(n * n)
         V = np.empty(n * n)
         G = np.empty(n)
-        p = np.asarray(p, float)
-        v = np.asarray(v, float)
+        p = vector(p, n, "p")
+        v = vector(v, n, "v")
         self.inertia(p, self.params, D)
         self.coriolis(p, v, self.params, V)
         self.gravity(p, self.params, G)
