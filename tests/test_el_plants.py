@@ -330,11 +330,19 @@ def _zero_g(p):
         (_unit, _zero_v, lambda p: np.array([np.nan, 0.0]), "gravity G\\(p\\) .* not finite"),
         (_unit, _zero_v, lambda p: "up", "gravity G\\(p\\) .* not a numeric array"),
         (_unit, _zero_v, lambda p: 1 / 0, "gravity: calling it .* failed: division by zero"),
+        # A forgotten return: named, not taken for the next term (V = I is positive definite).
+        (lambda p: None, lambda p, v: np.eye(2), _zero_g, "inertia D\\(p\\) .* returned None"),
+        (_unit, _zero_v, lambda p: None, "gravity G\\(p\\) .* returned None"),
     ],
 )
 def test_bad_user_models_are_named(inertia, coriolis, gravity, message):
     with pytest.raises(ValueError, match=message):
         el_plant(inertia, coriolis, gravity, [0.1, 0.2])
+
+
+def test_a_disturbance_that_returns_nothing_is_named():
+    with pytest.raises(ValueError, match="disturbance d\\(t\\) .* returned None"):
+        el_plant(_unit, _zero_v, _zero_g, [0.1, 0.2], disturbance=lambda t: None)
 
 
 def test_bad_plant_settings_are_named():

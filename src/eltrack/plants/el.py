@@ -571,8 +571,12 @@ def check_el_terms(
     d: Any,
     n: int,
     where: str = "at the initial state",
+    *,
+    disturbance: bool | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Check ``D, V, G`` (and ``d`` unless None) of an n-coordinate EL model.
+    """Check ``D, V, G`` (and ``d``, when the model has a disturbance) of an n-coordinate EL
+    model. ``disturbance`` says whether it has one (default: whether ``d`` is not None); a
+    term that is None where one is due is reported as a function that returned nothing.
 
     Shapes ``(n, n), (n, n), (n,), (n,)``, finite values, D symmetric positive definite.
 
@@ -593,8 +597,12 @@ def check_el_terms(
         ("gravity G(p)", G, (n,)),
         ("disturbance d(t)", d, (n,)),
     ):
-        if value is None:
+        if label.startswith("disturbance") and not (
+            d is not None if disturbance is None else disturbance
+        ):
             continue
+        if value is None:
+            raise ValueError(f"{label} {where} returned None (a function without a return?)")
         try:
             arr = np.asarray(value, dtype=np.float64)
         except (TypeError, ValueError):
@@ -845,7 +853,7 @@ def el_plant(
             raise ValueError(
                 f"{label}: calling it at the initial state failed: {_first_line(exc)}"
             ) from exc
-    D0, _, _ = check_el_terms(*terms, n)
+    D0, _, _ = check_el_terms(*terms, n, disturbance=disturbance is not None)
     if compiled:
         kernels = _compiled_kernels(inertia, coriolis, gravity, disturbance, n, form)
     else:
@@ -897,7 +905,7 @@ def model_plant(
             f"plant {model.name!r}: evaluating the model at the initial state failed: "
             f"{_first_line(exc)}"
         ) from exc
-    D0, _, _ = check_el_terms(*terms, n)
+    D0, _, _ = check_el_terms(*terms, n, disturbance=model.has_disturbance)
     meta = {"compiled": False, **(metadata or {})}
     return _assemble(model.name, n, _objmode_kernels(model), p0, v0, D0,
                      (mass_factor, coriolis_factor, gravity_factor), dist, coordinates,
