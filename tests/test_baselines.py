@@ -353,3 +353,22 @@ def test_nominal_scale_is_the_inverse_of_the_laws_prior(nominal):
     np.testing.assert_allclose(B, M0, rtol=1e-12)
     with pytest.raises(ValueError, match="input_scale"):
         input_scale("guess", nominal.nominal_inverse_inertia, 3)
+
+
+@pytest.mark.parametrize(
+    "B", [0.0, -1.0, np.diag([1.0, 1.0, 0.0]), np.array([[1.0, 3.0], [3.0, 1.0]])]
+)
+def test_an_input_scale_that_is_no_inertia_is_refused(B):
+    n = np.shape(B)[0] if np.ndim(B) else 3
+    makers = (
+        lambda B: pid_controller(n, B=B),
+        lambda B: sliding_mode_controller(n, switching_gain=1.0, B=B),
+    )
+    for make in makers:
+        with pytest.raises(ValueError, match="B: its symmetric part must be positive definite"):
+            make(B)
+    # An inertia estimate need not be symmetric: its symmetric part must be definite.
+    skew = np.array([[2.0, 1.0], [0.0, 2.0]])
+    pid_controller(2, B=skew)
+    sliding_mode_controller(2, switching_gain=1.0, B=skew)
+    pid_controller(3, B=M0)

@@ -148,6 +148,11 @@ def test_without_psi_the_law_is_the_certainty_equivalent_part(plant, network, re
         ({"C2_hat_init": np.zeros((3, 3))}, "singular"),
         ({"C2_hat_init": np.full((3, 3), np.nan)}, "C2_hat_init"),
         ({"Gamma_W": -7.0}, "Gamma_W"),
+        ({"sigma": [0.1]}, "sigma must be a number"),
+        ({"sigma": None}, "sigma must be a number"),
+        ({"lambda_tau_init": [1.0, 2.0]}, "lambda_tau_init must be a number"),
+        ({"rcond_min": np.nan}, "rcond_min must be in"),
+        ({"leakage": -0.1}, "leakage must be 0"),
     ],
 )
 def test_bad_gains_are_rejected(network, kwargs, match):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from eltrack.references import circle_reference
 
@@ -27,3 +28,18 @@ def test_heading_is_path_tangent():
         pd, pd1, _ = ref(t)
         tangent = np.arctan2(pd1[1], pd1[0])
         assert abs(np.angle(np.exp(1j * (pd[2] - tangent)))) < 1e-12
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"radius": float("nan")}, "every value must be finite"),
+        ({"angular_rate": float("inf")}, "every value must be finite"),
+        ({"radius": -5.0}, "radius: must be positive"),
+        ({"center": (0.0, 0.0, 1.0)}, "center: expected two numbers"),
+        ({"center": (1.0,)}, "center: expected two numbers"),
+    ],
+)
+def test_a_bad_circle_is_named(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        circle_reference(**kwargs)

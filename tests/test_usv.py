@@ -118,3 +118,17 @@ def test_mass_factor_must_be_positive(bad):
 def test_bad_ship_settings_are_named_at_once(kwargs, message):
     with pytest.raises(ValueError, match=message):
         usv_plant(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "label"),
+    [
+        ({"disturbance_offset": (0.1, 0.2)}, "disturbance_offset"),
+        ({"disturbance_sin": 0.5}, "disturbance_sin"),
+        ({"disturbance_cos": (0.0, float("nan"), 0.0)}, "disturbance_cos"),
+        ({"disturbance_frequency": (1.0, 1.0, float("inf"))}, "disturbance_frequency"),
+    ],
+)
+def test_a_bad_ship_disturbance_is_named(kwargs, label):
+    with pytest.raises(ValueError, match=f"{label}: must be three finite numbers"):
+        usv_plant(**kwargs)

@@ -92,9 +92,14 @@ def circle_reference(
     heading_offset : float
         ``psi_0``; ``pi/2`` makes the heading the tangent of a counter-clockwise circle.
     """
-    params = np.array(
-        [radius, angular_rate, center[0], center[1], heading_offset], dtype=np.float64
-    )
+    c = np.asarray(center, dtype=np.float64)
+    if c.shape != (2,):
+        raise ValueError(f"center: expected two numbers (c_x, c_y), got {center!r}")
+    params = np.array([radius, angular_rate, c[0], c[1], heading_offset], dtype=np.float64)
+    if not np.all(np.isfinite(params)):
+        raise ValueError("circle reference: every value must be finite")
+    if not radius > 0.0:
+        raise ValueError(f"radius: must be positive, got {radius}")
     return Reference(name="circle", n=3, params=params, kernel=circle_kernel)
 
 

@@ -32,6 +32,7 @@ __all__ = [
     "Controller",
     "no_monitor",
     "gain_matrix",
+    "input_scale_matrix",
     "StateBlock",
     "MONITORS",
     "STATUS_MESSAGES",
@@ -219,4 +220,26 @@ def gain_matrix(value: float | np.ndarray, n: int, label: str, spd: bool = True)
             raise ValueError(f"{label}: must be symmetric")
         if np.min(np.linalg.eigvalsh(mat)) <= 0.0:
             raise ValueError(f"{label}: must be positive definite")
+    return mat
+
+
+def input_scale_matrix(value: float | np.ndarray, n: int, label: str = "B") -> np.ndarray:
+    """A model-free baseline's input scale B (force per commanded acceleration, an inertia
+    estimate) as an n-by-n matrix, whose symmetric part must be positive definite.
+
+    Not required to be symmetric (an estimate fitted from data need not be). A B that is zero,
+    negative or singular would drive the loop with no force or the wrong sign.
+
+    Raises
+    ------
+    ValueError
+        As :func:`gain_matrix`, or the symmetric part not positive definite; names ``label``.
+    """
+    mat = gain_matrix(value, n, label, spd=False)
+    smallest = float(np.min(np.linalg.eigvalsh(0.5 * (mat + mat.T))))
+    if not smallest > 0.0:
+        raise ValueError(
+            f"{label}: its symmetric part must be positive definite (smallest eigenvalue "
+            f"{smallest:.6g}); it maps the commanded acceleration to force, as an inertia does"
+        )
     return mat

@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from ..linalg import matvec_at
-from .base import MONITORS, OK, Controller, StateBlock, gain_matrix
+from .base import MONITORS, OK, Controller, StateBlock, gain_matrix, input_scale_matrix
 from .gain_rules import matched_pid_gains
 
 __all__ = ["pid_controller", "pid_kernel"]
@@ -103,7 +103,7 @@ def pid_controller(
     Kim = gain_matrix(Ki, n, "Ki", spd=False)
     if np.any(np.linalg.eigvals(Kim).real < 0.0):
         raise ValueError("Ki: must have no eigenvalue with negative real part")
-    Bm = gain_matrix(B, n, "B", spd=False)
+    Bm = input_scale_matrix(B, n)
     xi0 = np.asarray(integral_init, dtype=np.float64)
     xi0 = np.full(n, float(xi0)) if xi0.ndim == 0 else xi0.copy()
     if xi0.shape != (n,) or not np.all(np.isfinite(xi0)):

@@ -256,6 +256,16 @@ def ranb_kernel(n: int, q: int) -> Any:
     return njit(cache=True, inline="always")(template)
 
 
+def _scalar(value: Any, label: str) -> float:
+    # A number, not an array or None: numpy's own message would not name the argument.
+    if isinstance(value, bool) or np.ndim(value) != 0:
+        raise ValueError(f"{label} must be a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label} must be a number, got {value!r}") from None
+
+
 def ranb_controller(
     n: int,
     network: RBFNetwork,
@@ -319,8 +329,17 @@ def ranb_controller(
     name : str
         Name recorded in results (ablations carry their own).
     """
-    if n < 1:
-        raise ValueError("n must be at least 1")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be a positive integer, got {n!r}")
+    sigma, gamma_tau, gamma_d = (
+        _scalar(sigma, "sigma"), _scalar(gamma_tau, "gamma_tau"), _scalar(gamma_d, "gamma_d")
+    )  # fmt: skip
+    loop_guard, leakage = _scalar(loop_guard, "loop_guard"), _scalar(leakage, "leakage")
+    lambda_tau_init = _scalar(lambda_tau_init, "lambda_tau_init")
+    lambda_d_init = _scalar(lambda_d_init, "lambda_d_init")
+    rcond_min = _scalar(rcond_min, "rcond_min")
+    if not (np.isfinite(rcond_min) and 0.0 <= rcond_min < 1.0):
+        raise ValueError(f"rcond_min must be in [0, 1), got {rcond_min}")
     if network.input_size != 2 * n:
         raise ValueError(f"RBF input size {network.input_size} != 2n = {2 * n} (Z = [p; v])")
     for label, value in (("sigma", sigma), ("gamma_tau", gamma_tau), ("gamma_d", gamma_d)):

@@ -29,7 +29,7 @@ from numba import njit
 from ..linalg import matvec_at
 from ..plants.base import Plant
 from ..references import Reference
-from .base import MONITORS, OK, Controller, gain_matrix
+from .base import MONITORS, OK, Controller, gain_matrix, input_scale_matrix
 from .gain_rules import matched_sliding_gains
 
 __all__ = [
@@ -140,7 +140,7 @@ def sliding_mode_controller(
         raise ValueError(f"switching: expected one of {', '.join(SWITCHING)}, got {switching!r}")
     Lm = gain_matrix(Lambda, n, "Lambda")
     Km = gain_matrix(K, n, "K")
-    Bm = gain_matrix(B, n, "B", spd=False)
+    Bm = input_scale_matrix(B, n)
     eta = _per_coordinate(switching_gain, n, "switching_gain", positive=False)
     if boundary_layer is None:
         phi = np.maximum(eta, 1e-300) / np.diag(Lm)

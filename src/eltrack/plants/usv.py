@@ -365,7 +365,14 @@ def usv_plant(
             "positive definite"
         )
     check_factors(mass_factor, coriolis_factor=coriolis_factor, damping_factor=damping_factor)
-    for label, value in (("initial_eta", initial_eta), ("initial_nu", initial_nu)):
+    for label, value in (
+        ("initial_eta", initial_eta),
+        ("initial_nu", initial_nu),
+        ("disturbance_offset", disturbance_offset),
+        ("disturbance_sin", disturbance_sin),
+        ("disturbance_cos", disturbance_cos),
+        ("disturbance_frequency", disturbance_frequency),
+    ):
         arr = np.asarray(value, float)
         if arr.shape != (3,) or not np.all(np.isfinite(arr)):
             raise ValueError(f"{label}: must be three finite numbers, got {value}")
