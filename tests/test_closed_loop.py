@@ -15,6 +15,7 @@ from eltrack.controllers.base import LOOP_GAIN, MONITORS, NONFINITE_CONTROL, NON
 from eltrack.controllers.computed_torque import computed_torque_controller
 from eltrack.plants.el import el_plant
 from eltrack.plants.usv import usv_rhs
+from eltrack.result import make_dataset
 from eltrack.sim.closed_loop import build_closed_loop
 from eltrack.sim.rk4 import make_rk4_step
 
@@ -220,6 +221,24 @@ def test_loop_gain_stop_keeps_every_sample_until_then(plant, reference, network,
     assert np.all(np.isfinite(ds.eta.values))
     lg = ds.loop_gain.values
     assert lg[-1] < 1.0 and lg[-1] > 0.5  # the last kept sample was still valid, and close
+
+
+def test_a_finished_run_keeps_its_horizon_sample(plant, reference, controller):
+    # 1.005 s is no multiple of 10 steps: the horizon's sample is kept after the regular ones,
+    # the same as in a run that records every step, in one run and in a batch alike.
+    from eltrack.sim.batch import simulate_batch
+
+    every = simulate(plant, reference, controller, dt=1e-3, horizon=1.005, record_every=1)
+    tenth = simulate(plant, reference, controller, dt=1e-3, horizon=1.005, record_every=10)
+    assert tenth.time.values[-2] == pytest.approx(1.0) and tenth.time.values[-1] == 1005 * 1e-3
+    kept = every.isel(time=[*range(0, 1001, 10), 1005])
+    for name in ("eta", "nu", "tau", "C2_hat", "W_hat"):
+        np.testing.assert_array_equal(tenth[name].values, kept[name].values)
+    (run,), _ = simulate_batch([(plant, reference, controller)], 1e-3, 1.005, 10, 20.0, 1)
+    layout = build_closed_loop(plant, reference, controller).layout
+    batched = make_dataset(run.raw(), plant, reference, controller, layout)
+    for name in ("time", "eta", "nu", "tau", "C2_hat", "W_hat"):
+        np.testing.assert_array_equal(batched[name].values, tenth[name].values)
 
 
 def test_divergence_stops_with_a_reason(plant, reference, controller):

@@ -217,14 +217,14 @@ class BatchRun:
         return self.n_steps * self.dt
 
     def _recorded_times(self) -> np.ndarray:
-        # As run_loop: the regular samples, then the last valid one of a stopped run when
-        # decimation skipped it.
+        # As run_loop: the regular samples, then the last valid one of a stopped run, or the
+        # horizon's, when decimation skipped it.
         if not self.record_every or self.k_done == 0:
             return np.zeros(0)
         n = (self.k_done - 1) // self.record_every + 1
         times = np.arange(n) * self.record_every * self.dt
         last = self.k_done - 1
-        if self.status != OK and last % self.record_every != 0:
+        if last % self.record_every != 0:
             times = np.append(times, last * self.dt)
         return times
 

@@ -382,9 +382,9 @@ def _advance_template(
     """Samples ``k_start <= k < k_stop`` (and the steps between them).
 
     Returns ``(status, k_next)``: samples ``0 .. k_next-1`` are valid and ``y`` holds the
-    last valid state. On a stop, the last valid sample is also written to the record row
-    after the last regular one when decimation would otherwise drop it, so a stopped run
-    keeps its final moments.
+    last valid state. On a stop, and at the horizon, the last valid sample is also written to
+    the record row after the last regular one when decimation would otherwise drop it, so a
+    run keeps its final moments.
     """
     y = borrow_fn(y)
     work = borrow_fn(work)
@@ -424,6 +424,10 @@ def _advance_template(
         if k % record_every == 0:
             record(rec_y, rec_aux, k // record_every, y, aux)
         if k >= n_steps:
+            # The horizon's own sample, in the spare row when decimation skips it (a horizon
+            # that is no multiple of record_every steps), as a stopped run keeps its last.
+            if k % record_every != 0:
+                record(rec_y, rec_aux, k // record_every + 1, y, aux)
             return OK, k + 1
         status = step(t, y, dt, k1, args, work, y_new)
         if status == 0:

@@ -184,8 +184,10 @@ def run_loop(
     n_valid = 0 if k == 0 else (k - 1) // record_every + 1
     times = np.arange(n_valid) * record_every * dt
     last = k - 1
-    # A stop inside the kernel recorded its last step in the spare row.
-    if status not in outside_kernel and k > 0 and last % record_every != 0:
+    # A stop inside the kernel, or the horizon reached, recorded its last step in the spare
+    # row (when decimation skipped it).
+    ended_in_kernel = status not in outside_kernel or (status == OK and k == total)
+    if ended_in_kernel and k > 0 and last % record_every != 0:
         n_valid += 1
         times = np.append(times, last * dt)
     fault = float(aux[loop.layout.fault]) if status not in outside_kernel else 0.0
