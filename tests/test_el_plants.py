@@ -719,3 +719,12 @@ def test_an_evaluate_that_skips_a_term_later_stops_the_run():
     ds = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
     assert ds.attrs["status_code"] == NONFINITE_STATE
     assert 0.6 < ds.attrs["stop_time"] < 0.9
+
+
+def test_a_compiled_function_that_does_not_compile_says_why():
+    @njit
+    def inertia(p):
+        return np.eye(2) * p.no_such_attribute
+
+    with pytest.raises(ValueError, match="inertia: calling it .* Unknown attribute 'no_such_attr"):
+        el_plant(inertia, njit(_zero_v), njit(_zero_g), [0.0, 0.0])

@@ -642,8 +642,13 @@ def _vector(value: Any, label: str, n: int | None = None) -> np.ndarray:
 
 
 def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return text[0] if text else type(exc).__name__
+    text = [line.strip() for line in str(exc).strip().splitlines() if line.strip()]
+    if not text:
+        return type(exc).__name__
+    # numba's errors open with the pipeline stage that failed; the reason is the next line.
+    if text[0].startswith("Failed in ") and len(text) > 1:
+        return f"{text[0]}: {text[1]}"
+    return text[0]
 
 
 # --- the plant ----------------------------------------------------------------------------
