@@ -25,11 +25,12 @@ import hashlib
 import inspect
 import sys
 import types
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-__all__ = ["cacheable", "specialize"]
+__all__ = ["cacheable", "reaches_only", "specialize"]
 
 
 def _importable(fn: Any) -> bool:
@@ -37,6 +38,22 @@ def _importable(fn: Any) -> bool:
     module = sys.modules.get(getattr(py, "__module__", ""), None)
     qualname = getattr(py, "__qualname__", "")
     return module is not None and "<locals>" not in qualname and hasattr(module, "__file__")
+
+
+def reaches_only(fn: Any, accept: Callable[[Any], bool], seen: set[int] | None = None) -> bool:
+    """Whether ``accept`` holds for ``fn`` and for every compiled function its code names
+    through its globals, all the way down."""
+    if not accept(fn):
+        return False
+    seen = set() if seen is None else seen
+    py = fn.py_func
+    for name in py.__code__.co_names:
+        value = py.__globals__.get(name)
+        if hasattr(value, "py_func") and id(value) not in seen:
+            seen.add(id(value))
+            if not reaches_only(value, accept, seen):
+                return False
+    return True
 
 
 def cacheable(kernels: tuple[Any, ...]) -> bool:
@@ -49,20 +66,11 @@ def cacheable(kernels: tuple[Any, ...]) -> bool:
     what it calls does not: two different models would then share one cache entry.
     """
     seen: set[int] = set()
-    return all(_cacheable(k, seen) for k in kernels)
+    return all(reaches_only(k, _importable_dispatcher, seen) for k in kernels)
 
 
-def _cacheable(fn: Any, seen: set[int]) -> bool:
-    if not (hasattr(fn, "py_func") and _importable(fn)):
-        return False
-    py = fn.py_func
-    for name in py.__code__.co_names:
-        value = py.__globals__.get(name)
-        if hasattr(value, "py_func") and id(value) not in seen:
-            seen.add(id(value))
-            if not _cacheable(value, seen):
-                return False
-    return True
+def _importable_dispatcher(fn: Any) -> bool:
+    return hasattr(fn, "py_func") and _importable(fn)
 
 
 @lru_cache(maxsize=1)

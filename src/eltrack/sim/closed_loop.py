@@ -25,7 +25,7 @@ from numba import njit
 from ..controllers.base import MONITORS, NONFINITE_CONTROL, NONFINITE_STATE, OK, Controller
 from ..plants.base import Plant
 from ..references import Reference
-from ..specialize import cacheable, specialize
+from ..specialize import cacheable, reaches_only, specialize
 from .borrow import borrow
 from .rk4 import make_rk4_step, rk4_step_template
 from .stack import stack_array
@@ -229,8 +229,8 @@ def _is_compiled(fn: Any) -> bool:
     return hasattr(fn, "py_func")
 
 
-def _eltrack_all_the_way(fn: Any, seen: set[int]) -> bool:
-    """Whether ``fn`` and every compiled function its code names are eltrack's own.
+def _eltrack_own(fn: Any) -> bool:
+    """A compiled module-level function of eltrack's own.
 
     A function made at run time (``<locals>`` in its name, such as the objmode wrappers of a
     user's plant, or a computed-torque model's view kernels bound into a built-in template)
@@ -240,21 +240,13 @@ def _eltrack_all_the_way(fn: Any, seen: set[int]) -> bool:
     if py is None:
         return False
     module = getattr(py, "__module__", "") or ""
-    if not module.startswith("eltrack.") or "<locals>" in py.__qualname__:
-        return False
-    for name in py.__code__.co_names:
-        value = py.__globals__.get(name)
-        if hasattr(value, "py_func") and id(value) not in seen:
-            seen.add(id(value))
-            if not _eltrack_all_the_way(value, seen):
-                return False
-    return True
+    return module.startswith("eltrack.") and "<locals>" not in py.__qualname__
 
 
 def _inlined_builtin(fn: Any) -> bool:
     """A kernel of eltrack's own, inlined at numba's IR level, that calls only eltrack's code."""
     options = getattr(fn, "targetoptions", {})
-    return options.get("inline") == "always" and _eltrack_all_the_way(fn, set())
+    return options.get("inline") == "always" and reaches_only(fn, _eltrack_own)
 
 
 def build_closed_loop(
