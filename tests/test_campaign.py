@@ -219,8 +219,14 @@ def test_a_bad_folder_scheduler_or_run_count_exits_2(tmp_path):
         app, ["campaign", str(spec), "--out", str(tmp_path / "o"), "--scheduler", "nohost"]
     )
     assert result.exit_code == 2 and "scheduler nohost:" in result.output, result.output
-    # The failed client leaves dask's scheduler setting as it found it.
     assert dask.config.get("scheduler", None) == before
+    # Checked before anything is printed or connected: one line, naming the problem.
+    for address, reason in [("nohost", "missing port number"), ("foo://x:1", "unknown address")]:
+        result = CliRunner().invoke(
+            app, ["campaign", str(spec), "--out", str(tmp_path / "o"), "--scheduler", address]
+        )
+        lines = [line for line in result.output.splitlines() if line.strip()]
+        assert result.exit_code == 2 and len(lines) == 1 and reason in lines[0], result.output
     # The spec's own count is checked even when --runs replaces it.
     spec.write_text(spec.read_text().replace("runs = 12", "runs = 0"))
     with pytest.raises(CampaignError, match="runs: Input should be greater than or equal to 1"):

@@ -1128,6 +1128,21 @@ LOCAL_CLUSTER_CONFIG = {
 }
 
 
+def check_scheduler_address(address: str) -> None:
+    """Refuse an address distributed cannot parse (scheme, host and port), before anything
+    connects: :class:`CampaignError` with distributed's reason."""
+    from distributed.comm import registry
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:
+        scheme, location = parse_address(address)
+        registry.get_backend(scheme)
+        if scheme in ("tcp", "tls", "ws", "wss"):
+            parse_host_port(location)
+    except ValueError as exc:
+        raise CampaignError(f"scheduler {address}: {exc}") from None
+
+
 def _sees_folder(client: Any, cluster: Any) -> bool:
     """Whether the workers share this machine's files (the local cluster, or loopback ones)."""
     if cluster is not None:
@@ -1223,6 +1238,7 @@ def run_campaign(
     try:
         if client is None:
             if scheduler is not None:
+                check_scheduler_address(scheduler)
                 before = dask.config.get("scheduler", None)
                 try:
                     client = Client(scheduler, timeout="30s")

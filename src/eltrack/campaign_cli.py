@@ -32,6 +32,7 @@ from .campaign import (
     Campaign,
     CampaignError,
     check_folder,
+    check_scheduler_address,
     load_campaign,
     open_campaign,
     run_campaign,
@@ -119,6 +120,8 @@ def run_campaign_command(
     try:
         campaign = load_campaign(spec, runs, parse_overrides(set_))
         resuming = check_folder(out, campaign)
+        if scheduler is not None:
+            check_scheduler_address(scheduler)
     except (CampaignError, ScenarioError) as exc:
         return fail(str(exc))
     except KeyboardInterrupt:
