@@ -340,3 +340,18 @@ def test_ctrl_c_while_typer_builds_the_command_exits_130(monkeypatch):
     with pytest.raises(SystemExit) as stop:
         cli.main()
     assert stop.value.code == 130
+
+
+def test_a_long_run_is_stepped_in_bounded_stretches(monkeypatch):
+    # A Ctrl-C is seen between compiled calls only: their length is capped (here at 100
+    # steps instead of a fiftieth, 200), and the result does not depend on it.
+    from eltrack import run_scenario
+    from eltrack.sim import simulate as simulate_module
+
+    whole = run_scenario(_ship(10.0))
+    calls: list[float] = []
+    monkeypatch.setattr(simulate_module, "MAX_STRETCH", 100)
+    capped = run_scenario(_ship(10.0), progress=calls.append)
+    assert len(calls) == 101 and calls[-1] == 1.0
+    for name in ("eta", "tau", "W_hat"):
+        np.testing.assert_array_equal(capped[name].values, whole[name].values)

@@ -77,6 +77,9 @@ MAX_RECORD_BYTES = 8 * 2**30
 MAX_STEPS = 1e12
 """Most RK4 steps a run may take (horizon / dt)."""
 
+MAX_STRETCH = 100_000
+"""Most steps :func:`run_loop` runs in one compiled call (about 0.1 s of the paper's loop)."""
+
 
 def steps_for(horizon: float, dt: float) -> int:
     """Number of steps ``horizon / dt``; both positive, the ratio a whole number of at most
@@ -145,7 +148,10 @@ def run_loop(
     compile_s = _time.perf_counter() - compile_start
 
     total = n_steps + 1
-    chunk = max(1, total // max(1, chunks))
+    # Fiftieths for the progress bar, but never more than MAX_STRETCH steps: a Ctrl-C is seen
+    # only between stretches (Python runs no handler inside a compiled call), and a long run's
+    # fiftieth would be seconds.
+    chunk = max(1, min(total // max(1, chunks), MAX_STRETCH))
     k = 0
     status = OK
     wall = 0.0
@@ -252,8 +258,9 @@ def simulate(
     ------
     SimulationInterrupted
         On Ctrl-C while the steps run (from the main thread): the run stops at the end of the
-        current fiftieth of its steps, and the exception carries its Dataset. A second
-        Ctrl-C raises a plain KeyboardInterrupt at once.
+        stretch of steps under way (a fiftieth of the run, at most 100 000 steps), and the
+        exception carries its Dataset. A second Ctrl-C once the first was seen raises a plain
+        KeyboardInterrupt at once.
     """
     n_steps = steps_for(horizon, dt)
     loop = build_closed_loop(plant, reference, controller, compiled)
