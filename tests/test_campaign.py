@@ -754,7 +754,16 @@ def test_a_second_command_on_a_folder_in_use_stops_at_once(tmp_path, client):
         _write_manifest(out, campaign, {})
         with pytest.raises(CampaignError, match=f"pid {os.getpid()} on .* is running on this"):
             run_campaign(campaign, out, client=client)
+        # Before any cluster: a scheduler nobody answers at would take its 30 s time-out.
+        start = time.monotonic()
+        with pytest.raises(CampaignError, match="is running on this folder"):
+            run_campaign(campaign, out, scheduler="tcp://127.0.0.1:1")
+        assert time.monotonic() - start < 5.0
         assert not (out / "chunks").exists()
+    # A campaign that never started leaves no folder it made behind.
+    with pytest.raises(CampaignError, match="scheduler nohost"):
+        run_campaign(campaign, tmp_path / "never", scheduler="nohost")
+    assert not (tmp_path / "never").exists()
     # Once the first command is done, the folder is free.
     assert run_campaign(campaign, out, client=client).runs_done_now == 4
 

@@ -786,6 +786,13 @@ def _finished_chunks(folder: Path) -> list[tuple[int, int, Path]]:
     return out
 
 
+def _remove_unused(folder: Path, made: bool) -> None:
+    # A folder this command made and left with nothing but its lock file.
+    if made and [p.name for p in folder.iterdir()] == [".lock"]:
+        (folder / ".lock").unlink()
+        folder.rmdir()
+
+
 @contextmanager
 def _folder_lock(folder: Path) -> Iterator[None]:
     """Hold ``folder`` for this command alone: a second command on it stops at once, instead
@@ -1211,9 +1218,21 @@ def run_campaign(
     done: set[int] = set()
     parts: list[xr.Dataset] = []  # this session's chunks
     earlier: list[tuple[int, int, Path]] = []  # the chunk files found at the start
+    # The folder's lock, held from before the cluster starts to the end: a second command on
+    # the folder stops at once, before it starts workers of its own.
+    lock = ExitStack()
+    made_folder = False
     if folder is not None:
         check_folder(folder, campaign)
-        earlier = _finished_chunks(folder)
+        made_folder = not folder.exists()
+        folder.mkdir(parents=True, exist_ok=True)
+        try:
+            lock.enter_context(_folder_lock(folder))
+            earlier = _finished_chunks(folder)
+        except BaseException:
+            lock.close()
+            _remove_unused(folder, made_folder)
+            raise
         for first, last, _ in earlier:
             done.update(range(first, last + 1))
     pending = [i for i in range(campaign.runs) if i not in done]
@@ -1232,7 +1251,6 @@ def run_campaign(
     own_client = client is None
     cores = _local_cores()
     start = time.perf_counter()
-    lock = ExitStack()  # the folder's, from the moment it exists
     if progress:
         progress(skipped, campaign.runs, "starting workers")
     try:
@@ -1272,17 +1290,9 @@ def run_campaign(
         slots = sum(client.nthreads().values()) or 1
         if folder is not None:
             # Only once there is a cluster to run on: a campaign that never started leaves
-            # no folder behind.
-            folder.mkdir(parents=True, exist_ok=True)
-            lock.enter_context(_folder_lock(folder))
+            # no campaign behind (and no folder, when it made it).
             _write_manifest(folder, campaign, {})
-            # Read again under the lock: a command that held the folder meanwhile may have
-            # finished runs.
-            if (now := _finished_chunks(folder)) != earlier:
-                earlier = now
-                done = {i for first, last, _ in earlier for i in range(first, last + 1)}
-                pending = [i for i in range(campaign.runs) if i not in done]
-                skipped = campaign.runs - len(pending)
+            made_folder = False
         size = chunk_size or campaign.spec.chunk_size or default_chunk_size(len(pending), slots)
         threads = threads or 1
         base = campaign.scenario.model_dump(mode="python")
@@ -1387,3 +1397,5 @@ def run_campaign(
             if warm_up is not None:
                 warm_up.join()
             lock.close()
+            if folder is not None:
+                _remove_unused(folder, made_folder)
