@@ -284,7 +284,8 @@ def test_ctrl_c_during_a_run_writes_what_it_did_and_exits_130(tmp_path):
     stop = _stop_time(metrics["status"])
     assert f"interrupted at t = {stop:g} s of 3 s" in proc.stderr
     ds = load_dataset(out / "results.nc")
-    assert ds.time.values[-1] <= stop < ds.time.values[-1] + 0.01
+    # The last step taken is the last sample kept.
+    assert ds.time.values[-1] == ds.attrs["stop_time"] == pytest.approx(stop, abs=1e-6)
     assert ds.attrs["status"] == metrics["status"]
     assert all((out / f"{name}.png").exists() for name in FIGURES)
 

@@ -266,17 +266,22 @@ def test_a_model_that_raises_keeps_the_run_before_it():
     network = RBFNetwork.uniform_box(20, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
     controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05, Gamma_W=10.0,
                                  C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
+    every = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=1)
+    calls.update(n=0)
     whole = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
     assert whole.attrs["status"] == "ok"
     calls.update(n=0, limit=int(0.6 * calls["n"]))
     cut = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
     assert cut.attrs["status_code"] == MODEL_RAISED
     assert "the plant's model raised: RuntimeError: gravity table ends" in cut.attrs["status"]
-    # Kept: every sample before the stretch of steps in which it raised (a fiftieth of the run).
-    assert 1.0 < cut.attrs["stop_time"] < 1.3 and cut.time.values[-1] <= cut.attrs["stop_time"]
-    kept = whole.sel(time=cut.time)
+    # Kept: every sample before the stretch of steps in which it raised (a fiftieth of the
+    # run), the last step before it included (a stop keeps its last moment), bit for bit.
+    assert 1.0 < cut.attrs["stop_time"] < 1.3 and cut.time.values[-1] == cut.attrs["stop_time"]
+    kept = whole.sel(time=cut.time[:-1])
+    last = every.isel(time=round(cut.attrs["stop_time"] / 1e-3))
     for name in ("p", "v", "tau", "C2_hat", "W_hat"):
-        np.testing.assert_array_equal(cut[name].values, kept[name].values)
+        np.testing.assert_array_equal(cut[name].values[:-1], kept[name].values)
+        np.testing.assert_array_equal(cut[name].values[-1], last[name].values)
     assert compute_metrics(cut)["rms_z1"] is not None
 
 

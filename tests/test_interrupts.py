@@ -233,10 +233,15 @@ def test_ctrl_c_during_a_run_keeps_the_steps_taken_bit_for_bit():
     assert 4.0 <= cut.attrs["stop_time"] < 4.0 + 10.0 / 50 + 1e-3
     assert cut.attrs["n_steps"] == round(cut.attrs["stop_time"] / 1e-3)
     assert "[controller]" in cut.attrs["scenario"]
-    kept = whole.isel(time=slice(0, cut.sizes["time"]))
-    assert cut.time.values[-1] <= cut.attrs["stop_time"] < cut.time.values[-1] + 10e-3
+    # Every regular sample as the whole run has it, then the last step taken (a stop keeps
+    # its last moment), as a run that records every step has it.
+    kept = whole.isel(time=slice(0, cut.sizes["time"] - 1))
+    assert cut.time.values[-1] == cut.attrs["stop_time"]
+    every = run_scenario(_ship(10.0).with_overrides({"simulation.record_every": 1}))
+    last = every.isel(time=round(cut.attrs["stop_time"] / 1e-3))
     for name in ("eta", "nu", "tau", "C2_hat", "W_hat", "loop_gain"):
-        np.testing.assert_array_equal(cut[name].values, kept[name].values)
+        np.testing.assert_array_equal(cut[name].values[:-1], kept[name].values)
+        np.testing.assert_array_equal(cut[name].values[-1], last[name].values)
     metrics = compute_metrics(cut)
     assert metrics["status"] == cut.attrs["status"] and metrics["n_steps"] == cut.attrs["n_steps"]
 

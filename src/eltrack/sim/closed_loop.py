@@ -443,6 +443,14 @@ def _advance_template(
         for i in range(NY):
             y_prev[i] = y[i]
             y[i] = y_new[i]
+    # The stretch's last sample in the spare row too, when decimation skipped it: a run that
+    # stops between stretches (a Ctrl-C, a model that raises in the next one) keeps its last
+    # moment like any other stop. Evaluated again from the state kept for it; the next
+    # stretch starts by evaluating its own sample, so nothing after changes.
+    last = k_stop - 1
+    if last >= k_start and last % record_every != 0:
+        sample(last * dt, y_prev, k1, args)
+        record(rec_y, rec_aux, last // record_every + 1, y_prev, aux)
     return OK, k_stop
 
 

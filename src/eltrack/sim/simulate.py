@@ -162,8 +162,12 @@ def run_loop(
         while k < total:
             k_stop = min(total, k + chunk)
             # What the run was at the start of this stretch: kept if a plant's Python code
-            # raises inside it (the compiled loop unwinds mid-step, so the stretch is lost).
+            # raises inside it (the compiled loop unwinds mid-step, so the stretch is lost),
+            # with the record row that holds the last stretch's final sample (a regular
+            # record of the lost stretch may land there).
             y_start, acc_start = y.copy(), acc.copy()
+            spare = (k - 1) // record_every + 1
+            kept = rec_y[spare].copy(), rec_aux[spare].copy()
             start = _time.perf_counter()
             try:
                 status, k_next = loop.advance(
@@ -173,6 +177,7 @@ def run_loop(
             except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
                 wall += _time.perf_counter() - start
                 y[:], acc[:] = y_start, acc_start
+                rec_y[spare], rec_aux[spare] = kept
                 status, error = MODEL_RAISED, f"{type(exc).__name__}: {exc}"
                 break
             wall += _time.perf_counter() - start
@@ -190,10 +195,10 @@ def run_loop(
     n_valid = 0 if k == 0 else (k - 1) // record_every + 1
     times = np.arange(n_valid) * record_every * dt
     last = k - 1
-    # A stop inside the kernel, or the horizon reached, recorded its last step in the spare
-    # row (when decimation skipped it).
-    ended_in_kernel = status not in outside_kernel or (status == OK and k == total)
-    if ended_in_kernel and k > 0 and last % record_every != 0:
+    # Every way a run ends leaves its last valid sample in the spare row when decimation
+    # skipped it: a stop in the kernel, the horizon, the end of the stretch before a Ctrl-C
+    # or before the stretch in which a model raised.
+    if k > 0 and last % record_every != 0:
         n_valid += 1
         times = np.append(times, last * dt)
     fault = float(aux[loop.layout.fault]) if status not in outside_kernel else 0.0
