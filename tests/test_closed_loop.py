@@ -215,7 +215,7 @@ def test_loop_gain_stop_keeps_every_sample_until_then(plant, reference, network,
     assert ds.attrs["status_code"] == LOOP_GAIN
     t_stop = ds.attrs["stop_time"]
     assert 0.0 < t_stop < 5.0
-    assert "loop gain" in ds.attrs["status"] and f"{t_stop:.6g}" in ds.attrs["status"]
+    assert "loop gain" in ds.attrs["status"] and f"{t_stop:.10g}" in ds.attrs["status"]
     assert ds.attrs["fault_value"] >= 1.0
     assert ds.time.values[-1] == pytest.approx(t_stop)
     assert np.all(np.isfinite(ds.eta.values))

@@ -229,7 +229,7 @@ def test_ctrl_c_during_a_run_keeps_the_steps_taken_bit_for_bit():
     cut = stop.value.dataset
     # Stopped at the end of the stretch (a fiftieth of the 10 001 steps) in which it came.
     assert cut.attrs["status_code"] == INTERRUPTED
-    assert cut.attrs["status"] == f"stopped at t = {cut.attrs['stop_time']:.6g} s: interrupted"
+    assert cut.attrs["status"] == f"stopped at t = {cut.attrs['stop_time']:.10g} s: interrupted"
     assert 4.0 <= cut.attrs["stop_time"] < 4.0 + 10.0 / 50 + 1e-3
     assert cut.attrs["n_steps"] == round(cut.attrs["stop_time"] / 1e-3)
     assert "[controller]" in cut.attrs["scenario"]

@@ -37,11 +37,14 @@ def status_text(code: int, stop_time: float, fault_value: float, error: str = ""
     if code == OK:
         return "ok"
     what = STATUS_MESSAGES.get(code, f"status {code}")
+    # Ten digits: the time of a step of a long run (1239.999 s, not 1240 s), without the
+    # binary noise of k * dt.
+    when = f"stopped at t = {stop_time:.10g} s"
     if code == INTERRUPTED:
-        return f"stopped at t = {stop_time:.6g} s: {what}"
+        return f"{when}: {what}"
     if error:
-        return f"stopped at t = {stop_time:.6g} s: {what}: {error}"
-    return f"stopped at t = {stop_time:.6g} s: {what} (value {fault_value:.6g})"
+        return f"{when}: {what}: {error}"
+    return f"{when}: {what} (value {fault_value:.6g})"
 
 
 def make_dataset(
