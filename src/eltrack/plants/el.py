@@ -184,14 +184,31 @@ def _stack_pointer(typingctx, size):
     return types.CPointer(types.float64)(size), codegen
 
 
+# What a compiled user function of the returning form gave, checked at every call: an array
+# of another shape later in a run would be read out of bounds (a few compares against the
+# arithmetic). One per term, as numba's exception messages are constants.
 @njit(cache=True, inline="always")
-def _check_shapes(D, V, G, n):
+def _check_inertia(D, n):
     if D.shape[0] != n or D.shape[1] != n:
         raise ValueError("the plant's inertia returned an array of the wrong shape")
+
+
+@njit(cache=True, inline="always")
+def _check_coriolis(V, n):
     if V.shape[0] != n or V.shape[1] != n:
         raise ValueError("the plant's coriolis returned an array of the wrong shape")
+
+
+@njit(cache=True, inline="always")
+def _check_gravity(G, n):
     if G.shape[0] != n:
         raise ValueError("the plant's gravity returned an array of the wrong shape")
+
+
+@njit(cache=True, inline="always")
+def _check_disturbance(d, n):
+    if d.shape[0] != n:
+        raise ValueError("the plant's disturbance returned an array of the wrong shape")
 
 
 # Globals of the kernel templates below, bound per model by ``specialize`` (as the closed loop
@@ -209,9 +226,9 @@ def _fill_template(t, x, buf):
     D = user_inertia(p)
     V = user_coriolis(p, v)
     G = user_gravity(p)
-    # Checked at every call, not only at the initial state: a compiled function that returns
-    # another shape later would be read out of bounds (a few compares against the arithmetic).
-    _check_shapes(D, V, G, N)
+    _check_inertia(D, N)
+    _check_coriolis(V, N)
+    _check_gravity(G, N)
     for i in range(N):
         s = 0.0
         for j in range(N):
@@ -226,8 +243,7 @@ def _fill_disturbed_template(t, x, buf):
     """``buf = [D | V v | G | d(t)]`` from jitted user functions that return arrays."""
     base_fill(t, x, buf)
     d = user_disturbance(t)
-    if d.shape[0] != N:
-        raise ValueError("the plant's disturbance returned an array of the wrong shape")
+    _check_disturbance(d, N)
     for i in range(N):
         buf[NN + 2 * N + i] = d[i]
 
@@ -264,8 +280,7 @@ def _rhs_template(t, x, tau, params, xdot):
 def _inertia_template(p, params, out):
     """The EL view's ``inertia`` kernel: ``f_D D(p)``, flat."""
     D = user_inertia(p)
-    if D.shape[0] != N or D.shape[1] != N:
-        raise ValueError("the plant's inertia returned an array of the wrong shape")
+    _check_inertia(D, N)
     f = params[_F_D]
     for i in range(N):
         for j in range(N):
@@ -275,8 +290,7 @@ def _inertia_template(p, params, out):
 def _coriolis_template(p, v, params, out):
     """The EL view's ``coriolis`` kernel: ``f_V V(p, v)``, flat."""
     V = user_coriolis(p, v)
-    if V.shape[0] != N or V.shape[1] != N:
-        raise ValueError("the plant's coriolis returned an array of the wrong shape")
+    _check_coriolis(V, N)
     f = params[_F_V]
     for i in range(N):
         for j in range(N):
@@ -286,8 +300,7 @@ def _coriolis_template(p, v, params, out):
 def _gravity_template(p, params, out):
     """The EL view's ``gravity`` kernel: ``f_G G(p)``."""
     G = user_gravity(p)
-    if G.shape[0] != N:
-        raise ValueError("the plant's gravity returned an array of the wrong shape")
+    _check_gravity(G, N)
     f = params[_F_G]
     for i in range(N):
         out[i] = f * G[i]
