@@ -87,10 +87,10 @@ def _interrupted(where: str, kept: str) -> typer.Exit:
 
 def _execute(scenario: Scenario, out: Path) -> None:
     from .experiment import run_scenario
+    from .interrupts import kept_on_interrupt
     from .plots import save_paper_figures
     from .report import metrics_table, write_run
     from .scenario import ScenarioError
-    from .sim.simulate import SimulationInterrupted
 
     _imported()
     try:
@@ -118,11 +118,7 @@ def _execute(scenario: Scenario, out: Path) -> None:
         def update(fraction: float) -> None:
             progress.update(task, completed=fraction, description="simulating")
 
-        stop: SimulationInterrupted | None = None
-        try:
-            ds = run_scenario(scenario, progress=update)
-        except SimulationInterrupted as exc:
-            ds, stop = exc.dataset, exc
+        ds, stop = kept_on_interrupt(run_scenario, scenario, progress=update)
         progress.update(task, description="writing results")
         metrics = write_run(ds, out, figures=False)
         drawn = save_paper_figures(ds, out)
@@ -265,7 +261,7 @@ def compare(
     """Run every controller on one scenario; write comparison.csv/.md and overlay figures."""
     from .compare import compare as run_comparison
     from .compare import parse_controller_names
-    from .interrupts import Interrupted
+    from .interrupts import kept_on_interrupt
     from .scenario import ScenarioError, load_scenario, parse_overrides
 
     _imported()
@@ -284,11 +280,7 @@ def compare(
         def update(name: str, fraction: float) -> None:
             progress.update(task, completed=fraction, description=name)
 
-        stop: Interrupted | None = None
-        try:
-            result = run_comparison(sc, names, progress=update)
-        except Interrupted as exc:
-            result, stop = exc.result, exc
+        result, stop = kept_on_interrupt(run_comparison, sc, names, progress=update)
         progress.update(task, description="writing results")
         written = result.write(folder)
     console.print(result.table())
@@ -312,7 +304,7 @@ def sweep(
     set_: SetOption = None,
 ) -> None:
     """Run a scenario along one parameter; write sweep.csv/.md and a figure (with eq. 27)."""
-    from .interrupts import Interrupted
+    from .interrupts import kept_on_interrupt
     from .scenario import ScenarioError, load_scenario, parse_overrides
     from .sweep import parse_values
     from .sweep import sweep as run_sweep
@@ -334,11 +326,7 @@ def sweep(
         def update(value: object, fraction: float) -> None:
             progress.update(task, completed=fraction, description=f"{param} = {value}")
 
-        stop: Interrupted | None = None
-        try:
-            result = run_sweep(sc, param, parsed, progress=update)
-        except Interrupted as exc:
-            result, stop = exc.result, exc
+        result, stop = kept_on_interrupt(run_sweep, sc, param, parsed, progress=update)
         progress.update(task, description="writing results")
         result.write(folder)
     console.print(result.table())

@@ -41,13 +41,12 @@ from .controllers.gain_rules import (
 )
 from .controllers.sliding_mode import switching_gain_rule
 from .experiment import run_scenario
-from .interrupts import Interrupted
+from .interrupts import Interrupted, kept_on_interrupt
 from .metrics import METRIC_NAMES, compute_metrics, write_json
 from .plants.base import Plant
 from .plots import save_figure, subplots
 from .references import Reference
 from .scenario import BaselinesConfig, RanbControllerConfig, Scenario, ScenarioError
-from .sim.simulate import SimulationInterrupted
 from .tables import format_value, rich_table, to_csv, to_markdown, write_text
 
 if TYPE_CHECKING:
@@ -478,11 +477,7 @@ def compare(
             if progress is not None:
                 progress(name, fraction)
 
-        stop: SimulationInterrupted | None = None
-        try:
-            ds = run_scenario(sc, progress=update)
-        except SimulationInterrupted as exc:
-            ds, stop = exc.dataset, exc
+        ds, stop = kept_on_interrupt(run_scenario, sc, progress=update)
         ds.attrs["controller"] = name
         result.runs.append(ControllerRun(name, compute_metrics(ds), ds))
         if stop is not None:

@@ -18,7 +18,13 @@ from contextlib import contextmanager
 from types import FrameType
 from typing import Any
 
-__all__ = ["Interrupted", "held_interrupts", "interrupts_outside_finalizers", "stop_requests"]
+__all__ = [
+    "Interrupted",
+    "held_interrupts",
+    "interrupts_outside_finalizers",
+    "kept_on_interrupt",
+    "stop_requests",
+]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -40,6 +46,15 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, result: Any, message: str) -> None:
         super().__init__(message)
         self.result = result
+
+
+def kept_on_interrupt(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> tuple[Any, Any]:
+    """``(fn(*args, **kwargs), None)``, or on :class:`Interrupted` ``(what it kept, it)``: the
+    caller keeps the partial result and decides when to let the interrupt go on."""
+    try:
+        return fn(*args, **kwargs), None
+    except Interrupted as stop:
+        return stop.result, stop
 
 
 def _in_main_thread() -> bool:

@@ -25,11 +25,10 @@ import xarray as xr
 from rich.table import Table
 
 from .experiment import run_scenario
-from .interrupts import Interrupted
+from .interrupts import Interrupted, kept_on_interrupt
 from .metrics import METRIC_NAMES, compute_metrics, write_json
 from .plots import save_figure, subplots
 from .scenario import RanbControllerConfig, Scenario, ScenarioError
-from .sim.simulate import SimulationInterrupted
 from .tables import format_value, rich_table, to_csv, to_markdown, write_text
 
 if TYPE_CHECKING:
@@ -364,11 +363,7 @@ def sweep(
             if progress is not None:
                 progress(value, fraction)
 
-        stop: SimulationInterrupted | None = None
-        try:
-            ds = run_scenario(sc, progress=update)
-        except SimulationInterrupted as exc:
-            ds, stop = exc.dataset, exc
+        ds, stop = kept_on_interrupt(run_scenario, sc, progress=update)
         result.points.append(
             SweepPoint(value, sc, compute_metrics(ds), theorem_check(ds, sc.controller), ds)
         )
