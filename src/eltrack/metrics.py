@@ -171,8 +171,9 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
     if "time" in ds.coords and ds.sizes.get("time", 0):
         first, last = float(ds["time"].values[0]), float(ds["time"].values[-1])
         stop, dt = float(attrs["stop_time"]), float(attrs["dt"])
-        # The samples are every record_every-th step: the last may precede the run's end by
-        # up to that stride (a horizon that is not a multiple of it, a stop between records).
+        # A run's last sample is its last step; the tolerance of one record stride accepts
+        # results saved before runs kept it (the last regular sample could precede the end by
+        # up to that stride).
         lag = int(attrs.get("record_every", 1)) * dt
         if abs(first) > 0.5 * dt or not stop - lag - 0.5 * dt <= last <= stop + 0.5 * dt:
             raise ValueError(
