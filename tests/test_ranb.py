@@ -153,6 +153,8 @@ def test_without_psi_the_law_is_the_certainty_equivalent_part(plant, network, re
         ({"lambda_tau_init": [1.0, 2.0]}, "lambda_tau_init must be a number"),
         ({"rcond_min": np.nan}, "rcond_min must be in"),
         ({"leakage": -0.1}, "leakage must be 0"),
+        ({"c2_bound": -0.1}, "c2_bound must be 0"),
+        ({"c2_bound": 1.0}, "c2_bound must be 0"),
     ],
 )
 def test_bad_gains_are_rejected(network, kwargs, match):
@@ -285,3 +287,101 @@ def test_leakage_holds_the_estimates_near_their_start_on_the_paper_run():
     assert leaky["W_hat_norm_final"] < 1e-9 * paper["W_hat_norm_final"]
     assert leaky["W_hat_norm_max"] < paper["W_hat_norm_max"]
     assert leaky["rms_z1"] < 2 * paper["rms_z1"] < 0.01
+
+
+def _delta(C20, C2):
+    """Δ = Ĉ2(0)^-1 (Ĉ2 - Ĉ2(0)), the quantity c2_bound bounds."""
+    return np.linalg.solve(C20, C2 - C20)
+
+
+@pytest.mark.parametrize("radius", [0.3, 0.49, 0.5])  # below the band, in it, on the bound
+def test_c2_bound_projects_the_rate_of_c2_only(plant, network, reference, rng, radius):
+    # Lavretsky and Wise's projection with Γ_C2 (full, not diagonal) as its metric, against a
+    # direct numpy statement: with f = (1.1 |Δ|^2 - ρ^2) / (0.1 ρ^2) and G = A^T Δ
+    # (A = Ĉ2(0)^-1), an outward rate Y becomes Y - f <G, Y> / <G, Γ G> Γ G where f > 0.
+    rho = 0.5
+    C20 = plant.nominal_inverse_inertia
+    G2 = _spd(rng, 3, 2e-4)
+    plain = ranb_controller(3, network, C2_hat_init=C20, Gamma_C2=G2)
+    projected = ranb_controller(3, network, C2_hat_init=C20, Gamma_C2=G2, c2_bound=rho)
+    A = np.linalg.inv(C20)
+    outward = 0
+    for _ in range(12):
+        t, ref, p, v = _at_z2(rng, reference, 0.2, 1.0, 3.0)
+        D = rng.normal(size=(3, 3))
+        C2 = C20 + C20 @ (D * radius / np.linalg.norm(D))
+        C1, _, W, lt, ld = _random_state(rng, plant)
+        s0, tau0, r0, _ = _evaluate(plain, t, p, v, ref, C1, C2, W, lt, ld)
+        s1, tau1, r1, _ = _evaluate(projected, t, p, v, ref, C1, C2, W, lt, ld)
+        assert s0 == s1 == OK
+        np.testing.assert_array_equal(tau1, tau0)  # inside the bound the law is the paper's
+        np.testing.assert_array_equal(np.delete(r1, range(9, 18)), np.delete(r0, range(9, 18)))
+        Y = r0[9:18].reshape(3, 3)
+        G = A.T @ _delta(C20, C2)
+        f = (1.1 * np.sum(_delta(C20, C2) ** 2) - rho**2) / (0.1 * rho**2)
+        expected = Y
+        if f > 0 and np.sum(G * Y) > 0:
+            outward += 1
+            expected = Y - f * np.sum(G * Y) / np.sum(G * (G2 @ G)) * (G2 @ G)
+        rate = r1[9:18].reshape(3, 3)
+        np.testing.assert_allclose(rate, expected, rtol=0, atol=1e-12 * np.abs(Y).max())
+        if radius == rho:
+            # On the bound no rate points out: |Δ| cannot grow (to round-off).
+            assert np.sum(G * rate) <= 1e-12 * np.abs(G).max() * np.abs(Y).max()
+    assert radius == 0.3 or outward > 0
+
+
+def test_c2_bound_clips_the_estimate_the_law_inverts(plant, network, reference, rng):
+    # Beyond the bound (a fixed step's overshoot), the law inverts Ĉ2(0) (I + ρ Δ/|Δ|): where
+    # the raw estimate is singular the law still has a force, the paper's law with the
+    # clipped estimate.
+    rho = 0.8
+    C20 = plant.nominal_inverse_inertia
+    plain = ranb_controller(3, network, C2_hat_init=C20)
+    projected = ranb_controller(3, network, C2_hat_init=C20, c2_bound=rho)
+    t, ref, p, v = _at_z2(rng, reference, 0.2, 1.0, 3.0)
+    C1, _, W, lt, ld = _random_state(rng, plant)
+    D = np.diag([-1.0, 0.3, 0.0])  # I + Δ singular, |Δ|_F > ρ
+    C2 = C20 + C20 @ D
+    status, _, _, _ = _evaluate(plain, t, p, v, ref, C1, C2, W, lt, ld)
+    assert status == SINGULAR_C2
+    status, tau, _, _ = _evaluate(projected, t, p, v, ref, C1, C2, W, lt, ld)
+    assert status == OK
+    clipped = C20 + C20 @ (D * rho / np.linalg.norm(D))
+    s_ref, tau_ref, _, _ = _evaluate(plain, t, p, v, ref, C1, clipped, W, lt, ld)
+    assert s_ref == OK
+    np.testing.assert_allclose(tau, tau_ref, rtol=1e-12)
+
+
+def test_c2_bound_carries_the_guarded_law_through_the_offset_start():
+    # Started 0.7 m off the reference, the law with the loop guard alone is stopped when Ĉ2
+    # becomes singular (docs/design.md: at 15.2 s with g = 0.9); with c2_bound the same run
+    # ends, |Δ| stays within ρ at every sample and the tracking settles to millimetres.
+    from eltrack import compute_metrics, load_scenario, run_scenario
+
+    base = {"simulation.horizon": 30.0, "controller.loop_guard": 0.9}
+    guard_only = compute_metrics(run_scenario(load_scenario("usv_offset_start", base)))
+    assert "C2_hat singular" in guard_only["status"]
+    rho = 0.8
+    ds = run_scenario(load_scenario("usv_offset_start", {**base, "controller.c2_bound": rho}))
+    metrics = compute_metrics(ds)
+    assert metrics["status"] == "ok"
+    C2 = ds["C2_hat"].values
+    delta = np.linalg.solve(C2[0], C2 - C2[0])
+    assert np.sqrt((delta**2).sum(axis=(1, 2))).max() <= rho
+    assert metrics["rms_z1"] < 0.005
+
+
+def test_c2_bound_leaves_the_paper_run_as_it_is():
+    # On the paper's run Ĉ2 moves by a few parts in a thousand of its own size (Γ_C2 = 1e-4),
+    # far inside any bound: the run is the paper's, bit for bit.
+    from eltrack import load_scenario, run_scenario
+
+    runs = [
+        run_scenario(
+            load_scenario("paper_usv", {"simulation.horizon": 20.0, "controller.c2_bound": rho})
+        )
+        for rho in (0.0, 0.5)
+    ]
+    for name in ("p", "tau", "C2_hat", "W_hat"):
+        np.testing.assert_array_equal(runs[1][name].values, runs[0][name].values)

@@ -445,6 +445,9 @@ class RanbControllerConfig(_Section):
     # 0: the paper's law. σ_L > 0: Ioannou's σ-modification (leakage) on every estimate
     # (notes §4), not the paper's "sigma" (the dead-zone width above).
     leakage: float = Field(0.0, ge=0.0)
+    # 0: the paper's law. In (0, 1): the projection of (18) that keeps Ĉ2 invertible,
+    # |Ĉ2(0)^-1 (Ĉ2 - Ĉ2(0))|_F <= c2_bound (notes §5).
+    c2_bound: float = Field(0.0, ge=0.0, lt=1.0)
     rbf: RBFConfig = RBFConfig()
 
     _check_gains = field_validator("K1", "K2", "Gamma_W", "Gamma_C1", "Gamma_C2")(_positive_gain)
@@ -479,6 +482,7 @@ class RanbControllerConfig(_Section):
             use_psi=self.use_psi,
             loop_guard=self.loop_guard,
             leakage=self.leakage,
+            c2_bound=self.c2_bound,
         )
 
 

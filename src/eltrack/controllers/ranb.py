@@ -24,8 +24,11 @@ from .base import LOOP_GAIN, OK, SINGULAR_C2, Controller, StateBlock, gain_matri
 __all__ = ["loop_root", "ranb_controller", "ranb_kernel", "ranb_monitor", "solve_loop"]
 
 # Header of the parameter vector.
-_N, _Q, _SIGMA, _GTAU, _GD, _USE_NET, _ADAPT, _USE_PSI, _RCOND, _GUARD, _LEAK = range(11)
-_HEADER = 11
+_N, _Q, _SIGMA, _GTAU, _GD, _USE_NET, _ADAPT, _USE_PSI, _RCOND, _GUARD, _LEAK, _C2B = range(12)
+_HEADER = 12
+# Tolerance ε of the smooth projection of Ĉ2 (``c2_bound``): it starts acting at
+# ρ / sqrt(1 + ε) = 0.95 ρ and holds the estimate at ρ.
+_C2_EPS = 0.1
 
 
 @njit(cache=True, inline="always")
@@ -82,6 +85,8 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     oCen = oGW + q
     oW2 = oCen + qp * 2 * n
     oInit = oW2 + qp  # the initial estimates, which the leakage pulls toward
+    oC20 = oInit + nn  # Ĉ2(0)
+    oA = oInit + 2 * nn + q + 2  # Ĉ2(0)^-1, the metric of the projection of Ĉ2
     # Offsets into the controller state.
     oC1 = 0
     oC2 = nn
@@ -104,7 +109,9 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     w_lu = 6 * n + nn
     w_key = 6 * n + 2 * nn
     w_rc = 6 * n + 3 * nn
-    w_h = 6 * n + 3 * nn + 1  # last: rbf_features writes padded_nodes(q) entries
+    w_h = 6 * n + 3 * nn + 1  # rbf_features writes padded_nodes(q) entries
+    w_d = w_h + qp  # the projection of Ĉ2: Δ, then Γ G
+    w_g = w_d + nn  # its gradient G
 
     # (8), (13), (14): z1 = p - p_d, alpha = -K1 z1 + p_d', z2 = v - alpha.
     for i in range(n):
@@ -130,10 +137,32 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     same = True
     for i in range(nn):
         same &= work[w_key + i] == cs[oC2 + i]
+    rho = params[_C2B]
     if same:
         rcond = work[w_rc]
     else:
-        rcond = invert_at(cs, oC2, n, work, w_inv, work, w_lu)
+        # With c2_bound the law inverts Ĉ2(0) (I + Δ) with Δ = Ĉ2(0)^-1 (Ĉ2 - Ĉ2(0)) clipped
+        # radially to |Δ|_F <= ρ. The projection of the rate (after the rates, below) holds
+        # |Δ|_F <= ρ in continuous time only; a fixed step can overshoot where the rates are
+        # large (a start far off the reference), and the law's inverse must exist at every
+        # evaluation whatever the integrator. A function of Ĉ2 alone: the cache holds.
+        clip = 1.0
+        if rho > 0.0:
+            dd = 0.0
+            for i in range(n):
+                for j in range(n):
+                    d = 0.0
+                    for k in range(n):
+                        d += params[oA + i * n + k] * (
+                            cs[oC2 + k * n + j] - params[oC20 + k * n + j]
+                        )
+                    dd += d * d
+            if dd > rho * rho:
+                clip = rho / np.sqrt(dd)
+        for i in range(nn):
+            c2 = cs[oC2 + i]
+            work[w_d + i] = c2 if clip == 1.0 else params[oC20 + i] + clip * (c2 - params[oC20 + i])
+        rcond = invert_at(work, w_d, n, work, w_inv, work, w_lu)
         for i in range(nn):
             work[w_key + i] = cs[oC2 + i]
         work[w_rc] = rcond
@@ -231,6 +260,46 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
             cs_dot[oW + k] -= leak * params[oGW + k] * (cs[oW + k] - params[oInit + 2 * nn + k])
         cs_dot[2 * nn + q] -= leak * params[_GTAU] * (lam_tau - params[oInit + 2 * nn + q])
         cs_dot[2 * nn + q + 1] -= leak * params[_GD] * (lam_d - params[oInit + 2 * nn + q + 1])
+    if rho > 0.0:
+        # Optional (notes §5): the smooth projection of Lavretsky and Wise (Robust and Adaptive
+        # Control, 2013, §11.4), with Γ_C2 as its metric, keeps Δ = Ĉ2(0)^-1 (Ĉ2 - Ĉ2(0)) in
+        # |Δ|_F <= ρ < 1, so that Ĉ2 = Ĉ2(0) (I + Δ) stays invertible. The convex
+        # f = ((1 + ε)|Δ|_F^2 - ρ^2) / (ε ρ^2) has the gradient G = A^T Δ (A = Ĉ2(0)^-1, up to
+        # a positive factor); where f > 0 and the rate Y points out (<G, Y> > 0),
+        # Y -> Y - f <G, Y> / <G, Γ G> Γ G, so that df/dt is (1 - f) <G, Y> times a positive
+        # factor: f never grows past 1 (|Δ|_F = ρ).
+        dd = 0.0
+        for i in range(n):
+            for j in range(n):
+                d = 0.0
+                for k in range(n):
+                    d += params[oA + i * n + k] * (
+                        cs[oC2 + k * n + j] - params[oInit + nn + k * n + j]
+                    )
+                work[w_d + i * n + j] = d
+                dd += d * d
+        fproj = ((1.0 + _C2_EPS) * dd - rho * rho) / (_C2_EPS * rho * rho)
+        if fproj > 0.0:
+            gy = 0.0
+            for i in range(n):
+                for j in range(n):
+                    g = 0.0
+                    for k in range(n):
+                        g += params[oA + k * n + i] * work[w_d + k * n + j]
+                    work[w_g + i * n + j] = g
+                    gy += g * cs_dot[oC2 + i * n + j]
+            if gy > 0.0:
+                gg = 0.0
+                for i in range(n):
+                    for j in range(n):
+                        h = 0.0
+                        for k in range(n):
+                            h += params[oGC2 + i * n + k] * work[w_g + k * n + j]
+                        work[w_d + i * n + j] = h  # Γ G, over Δ (no longer needed)
+                        gg += work[w_g + i * n + j] * h
+                scale = fproj * gy / gg
+                for i in range(nn):
+                    cs_dot[oC2 + i] -= scale * work[w_d + i]
     return OK
 
 
@@ -287,6 +356,7 @@ def ranb_controller(
     use_psi: bool = True,
     loop_guard: float = 0.0,
     leakage: float = 0.0,
+    c2_bound: float = 0.0,
     rcond_min: float = 1e-12,
     name: str = "ranb",
 ) -> Controller:
@@ -324,6 +394,12 @@ def ranb_controller(
         ``-σ_L Γ (θ̂ - θ̂(0))`` with the estimate's own rate Γ (Γ_C1, Γ_C2, Γ_W, γ_τ, γ_d),
         inside the dead-zone too (notes §4). It bounds the estimates without a persistently
         exciting reference, at the price of a bias toward the initial estimates.
+    c2_bound : float
+        0 (the paper's law) or a bound ρ in (0, 1): a smooth projection of (18) keeps
+        ``|Ĉ2(0)^-1 (Ĉ2 - Ĉ2(0))|_F <= ρ``, so Ĉ2 stays invertible (its smallest singular
+        value relative to Ĉ2(0)'s at least 1 - ρ) and the law (16) defined. The true C2 must
+        lie in that set for the paper's stability argument to carry over. A named variant
+        of the law (notes §5), never the default.
     rcond_min : float
         Ĉ2 counts as singular when its reciprocal condition number falls to this value.
     name : str
@@ -335,6 +411,7 @@ def ranb_controller(
         _scalar(sigma, "sigma"), _scalar(gamma_tau, "gamma_tau"), _scalar(gamma_d, "gamma_d")
     )  # fmt: skip
     loop_guard, leakage = _scalar(loop_guard, "loop_guard"), _scalar(leakage, "leakage")
+    c2_bound = _scalar(c2_bound, "c2_bound")
     lambda_tau_init = _scalar(lambda_tau_init, "lambda_tau_init")
     lambda_d_init = _scalar(lambda_d_init, "lambda_d_init")
     rcond_min = _scalar(rcond_min, "rcond_min")
@@ -349,6 +426,8 @@ def ranb_controller(
         raise ValueError(f"loop_guard must be 0 (off) or in (0, 1), got {loop_guard}")
     if not (np.isfinite(leakage) and leakage >= 0.0):
         raise ValueError(f"leakage must be 0 (off) or positive, got {leakage}")
+    if not (np.isfinite(c2_bound) and 0.0 <= c2_bound < 1.0):
+        raise ValueError(f"c2_bound must be 0 (off) or in (0, 1), got {c2_bound}")
     q = network.nodes
     K1m = gain_matrix(K1, n, "K1")
     K2m = gain_matrix(K2, n, "K2")
@@ -388,6 +467,7 @@ def ranb_controller(
     header[_RCOND] = rcond_min
     header[_GUARD] = loop_guard
     header[_LEAK] = leakage
+    header[_C2B] = c2_bound
     state0 = np.concatenate([C1_0.ravel(), C2_0.ravel(), W0, [lambda_tau_init, lambda_d_init]])
     params = np.concatenate(
         [
@@ -399,6 +479,7 @@ def ranb_controller(
             GW,
             network.packed(),
             state0,
+            inv,  # Ĉ2(0)^-1, row-major: the projection's metric
         ]
     )
     blocks = (
@@ -423,7 +504,7 @@ def ranb_controller(
         kernel=ranb_kernel(n, q),
         monitor=ranb_monitor,
         initial_state=state0,
-        work_size=6 * n + 3 * n * n + 1 + padded_nodes(q),
+        work_size=6 * n + 5 * n * n + 1 + padded_nodes(q),
         state_blocks=blocks,
         metadata={
             "K1": K1m.tolist(),
@@ -435,5 +516,6 @@ def ranb_controller(
             "use_psi": use_psi,
             "loop_guard": loop_guard,
             "leakage": leakage,
+            "c2_bound": c2_bound,
         },
     )
