@@ -5,6 +5,8 @@ The controllers (docs/baselines.md):
 - ``ranb``: the paper's law, as the scenario's ``[controller]`` table sets it;
 - ``ranb_no_adapt``, ``ranb_no_network``, ``ranb_no_psi``: ablations of that same law (every
   rate off; Ŵ ≡ 0; Ψ ≡ 0), everything else equal;
+- ``ranb_guarded``: that same law with the two guards notes §5 allows (``loop_guard`` and
+  ``c2_bound``, :data:`GUARDS` where the scenario leaves them off), a named variant;
 - ``adaptive_backstepping``: the law without the network, the "adaptive backstepping" of the
   paper's introduction; by construction the same law as ``ranb_no_network``, listed under its
   own name because the paper names it as an alternative (the two rows must agree);
@@ -70,6 +72,21 @@ def _ranb(scenario: Scenario, **flags: bool) -> RanbControllerConfig:
     return base.model_copy(update=flags)
 
 
+# The guards' values in ``ranb_guarded`` where the scenario leaves them off: g = 0.9 keeps the
+# loop's bounded root (|f| <= 0.9) while leaving λ̂_τ most of its range; ρ = 0.8 admits a
+# true inertia M0 scaled by anything in [0.69, 1.86] on a 3-coordinate plant (Δ = (1/s - 1) I,
+# |Δ|_F = √3 |1/s - 1|) and keeps Ĉ2⁻¹ within 1/(1 - ρ) = 5 times Ĉ2(0)⁻¹. Chosen once from
+# what each guard must allow, not tuned on any scenario.
+GUARDS = {"loop_guard": 0.9, "c2_bound": 0.8}
+
+
+def _guarded(scenario: Scenario) -> RanbControllerConfig:
+    base = _ranb(scenario)
+    return base.model_copy(
+        update={key: getattr(base, key) or value for key, value in GUARDS.items()}
+    )
+
+
 Maker = Callable[[Scenario, BaselinesConfig], Any]
 
 CONTROLLERS: dict[str, tuple[str, Maker]] = {
@@ -80,6 +97,10 @@ CONTROLLERS: dict[str, tuple[str, Maker]] = {
         lambda sc, b: _ranb(sc, use_network=False),
     ),
     "ranb_no_psi": ("ablation: no robust term, Ψ ≡ 0", lambda sc, b: _ranb(sc, use_psi=False)),
+    "ranb_guarded": (
+        "the law with both guards of notes §5: |f| <= 0.9, |Ĉ2(0)⁻¹(Ĉ2 − Ĉ2(0))|_F <= 0.8",
+        lambda sc, b: _guarded(sc),
+    ),
     "adaptive_backstepping": (
         "adaptive backstepping: the law without the network",
         lambda sc, b: _ranb(sc, use_network=False),
