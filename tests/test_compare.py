@@ -135,14 +135,35 @@ def test_compare_writes_its_files(comparison, tmp_path):
     assert [r["controller"] for r in data["runs"]] == [r.name for r in comparison.runs]
 
 
-def test_a_controller_that_cannot_be_built_is_a_row():
-    sc = load_scenario("paper_usv", {**SHORT, "baselines.sliding_mode.switching_gain": [1, 2]})
-    result = compare(sc, ["sliding_mode_sat", "pid"])
+def test_a_controller_the_plant_has_no_model_for_is_a_row(tmp_path, monkeypatch):
+    # A user's plant without a nominal model: computed torque does not apply to it.
+    (tmp_path / "bare.py").write_text(
+        "import dataclasses\nfrom eltrack import usv_plant\n\n"
+        "def make():\n    return dataclasses.replace(usv_plant(), nominal=None)\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    sc = load_scenario(
+        "paper_usv", {**SHORT, "plant": {"kind": "python", "module": "bare.py", "factory": "make"}}
+    )
+    result = compare(sc, ["computed_torque", "pid"])
     status = {r.name: r.status for r in result.runs}
-    assert status["sliding_mode_sat"].startswith("not built: controller.switching_gain")
+    assert status["computed_torque"].startswith("not built: controller: plant 'usv' has no nominal")
     assert status["pid"] == "ok"
     assert result.runs[0].dataset is None
     assert all(result.rows()[0][k] is None for k in METRIC_NAMES)
+
+
+@pytest.mark.parametrize(
+    ("override", "controller", "message"),
+    [
+        ({"baselines.sliding_mode.switching_gain": [1, 2]}, "sliding_mode_sat", "switching_gain"),
+        ({"baselines.pid.input_scale": 0.0}, "pid", "B"),
+    ],
+)
+def test_a_wrong_baseline_value_is_bad_input_before_any_run(override, controller, message):
+    sc = load_scenario("paper_usv", {**SHORT, **override})
+    with pytest.raises(ScenarioError, match=rf"^{controller}: controller\.{message}"):
+        compare(sc, ["ranb", controller], progress=lambda *a: pytest.fail("a run started"))
 
 
 def test_cli_compare(tmp_path):
@@ -156,6 +177,11 @@ def test_cli_compare(tmp_path):
     assert bad.exit_code == 2
     assert "--controllers: unknown controller 'nope'" in _text(bad)
     assert "Traceback" not in _text(bad)
+    args = ["compare", "paper_usv", "--controllers", "pid", "--out", str(tmp_path / "b"),
+            "--set", "baselines.pid.input_scale=0"]  # fmt: skip
+    bad = runner.invoke(app, args)
+    assert bad.exit_code == 2, _text(bad)
+    assert _text(bad).startswith("error: pid: controller.B:") and not (tmp_path / "b").exists()
 
 
 # --- sweep -------------------------------------------------------------------------------------
@@ -235,6 +261,7 @@ def test_cli_sweep(tmp_path):
     for bad_args, message in (
         (["--param", "controller.sigma", "--values", "-1"], "controller.sigma"),
         (["--param", "controller.nope", "--values", "1"], "controller.nope: unknown key"),
+        (["--param", "controller.sigma.", "--values", "1"], "--param controller.sigma.: malformed"),
     ):
         bad = runner.invoke(app, ["sweep", "paper_usv", *bad_args])
         assert bad.exit_code == 2, _text(bad)
@@ -274,3 +301,20 @@ def test_with_overrides_keeps_the_kind_of_a_programmatic_section():
     sc = Scenario(controller=PidControllerConfig(Kp=3.0))
     again = sc.with_overrides({"simulation.horizon": 2.0})
     assert again.controller == sc.controller and again.simulation.horizon == 2.0
+
+
+def test_sweep_keeps_list_values_whole_and_names_its_steps(tmp_path):
+    sc = load_scenario("paper_usv", {"simulation.horizon": 0.5})
+    result = sweep(sc, "controller.K1", [6.0, [6.0, 6.0, 4.0], [[6, 0, 0], [0, 6, 0], [0, 0, 6]]])
+    rows = list(csv.DictReader(io.StringIO(result.to_csv())))
+    assert [json.loads(r["controller.K1"]) for r in rows] == [
+        6.0, [6.0, 6.0, 4.0], [[6, 0, 0], [0, 6, 0], [0, 0, 6]]
+    ]  # fmt: skip
+    # A scalar K1 = 6 and the matrix 6 I are the same law.
+    assert rows[0]["rms_z1"] == rows[2]["rms_z1"] != rows[1]["rms_z1"]
+    steps = sweep(sc, "simulation.horizon", np.array([0.25, 0.5]))  # numpy values, as numbers
+    assert [pt.value for pt in steps.points] == [0.25, 0.5]
+    assert "(T and dt as each row sets them)" in steps.to_markdown()
+    assert "(T = 0.5 s, dt = 0.001 s)" in result.to_markdown()
+    written = steps.write(tmp_path, figures=False)
+    assert json.loads((tmp_path / "sweep.json").read_text()) and len(written) >= 3

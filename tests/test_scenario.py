@@ -115,3 +115,28 @@ def test_defaults_are_the_paper():
     # (not a parameter of the experiment) differs: the paper scenario keeps every sample.
     paper = load_scenario("paper_usv", {"simulation.record_every": 10})
     assert Scenario() == paper.model_copy(update={"name": "scenario", "description": ""})
+
+
+def test_a_key_of_a_section_the_file_leaves_out_overrides_its_default(tmp_path):
+    # The section has its defaults, kind included: a key set in it keeps that kind.
+    path = tmp_path / "short.toml"
+    path.write_text("[simulation]\nhorizon = 1.0\n")
+    sc = load_scenario(path, {"controller.sigma": 0.1, "plant.mass_factor": 1.5})
+    assert sc.controller.kind == "ranb" and sc.controller.sigma == 0.1
+    assert sc.plant.kind == "usv" and sc.plant.mass_factor == 1.5
+    again = load_scenario(path).with_overrides({"reference.radius": 2.0})
+    assert again.reference.kind == "circle" and again.reference.radius == 2.0
+    # A kind set with it still replaces the default's.
+    pid = load_scenario(path, {"controller.kind": "pid", "controller.Kp": 100.0})
+    assert pid.controller.kind == "pid" and pid.controller.Kp == 100.0
+
+
+def test_a_built_in_name_is_the_built_in_whatever_the_folder_holds(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "arm2").mkdir()  # what `eltrack compare arm2 --out arm2` leaves
+    assert load_scenario("arm2").plant.kind == "arm2"
+    (tmp_path / "paper_usv").write_text('name = "mine"\n')
+    assert load_scenario("paper_usv").name == "paper_usv"
+    assert load_scenario("./paper_usv").name == "mine"  # a file of that name, by its path
+    with pytest.raises(ScenarioError, match="arm2: is a folder"):
+        load_scenario("./arm2")

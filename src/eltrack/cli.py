@@ -260,7 +260,7 @@ def compare(
 ) -> None:
     """Run every controller on one scenario; write comparison.csv/.md and overlay figures."""
     from .compare import compare as run_comparison
-    from .compare import parse_controller_names
+    from .compare import comparison_scenarios, parse_controller_names
     from .interrupts import kept_on_interrupt
     from .scenario import ScenarioError, load_scenario, parse_overrides
 
@@ -269,7 +269,7 @@ def compare(
     try:
         sc = load_scenario(scenario, parse_overrides(set_ or []))
         names = parse_controller_names(controllers)
-        sc.build()
+        comparison_scenarios(sc, names)
     except (ScenarioError, ValueError, FileNotFoundError) as exc:
         raise _fail(str(exc)) from None
     folder = out or Path("out") / "compare" / sc.name
@@ -315,7 +315,7 @@ def sweep(
         sc = load_scenario(scenario, parse_overrides(set_ or []))
         parsed = parse_values(values)
         for value in parsed:
-            sc.with_overrides({param: value}).build()
+            sc.with_overrides({param: value}, label="--param").build()
     except (ScenarioError, ValueError, FileNotFoundError) as exc:
         raise _fail(str(exc)) from None
     folder = out or Path("out") / "sweep" / f"{sc.name}_{param}"

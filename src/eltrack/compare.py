@@ -48,7 +48,13 @@ from .metrics import METRIC_NAMES, compute_metrics, write_json
 from .plants.base import Plant
 from .plots import save_figure, subplots
 from .references import Reference
-from .scenario import BaselinesConfig, RanbControllerConfig, Scenario, ScenarioError
+from .scenario import (
+    BaselinesConfig,
+    NotApplicableError,
+    RanbControllerConfig,
+    Scenario,
+    ScenarioError,
+)
 from .tables import format_value, rich_table, to_csv, to_markdown, write_text
 
 if TYPE_CHECKING:
@@ -60,6 +66,7 @@ __all__ = [
     "ControllerRun",
     "compare",
     "comparison_scenario",
+    "comparison_scenarios",
     "matched_baselines",
     "parse_controller_names",
 ]
@@ -219,6 +226,9 @@ def parse_controller_names(text: str | Sequence[str] | None) -> list[str]:
     if text is None:
         return list(CONTROLLERS)
     items = text.split(",") if isinstance(text, str) else list(text)
+    odd = [s for s in items if not isinstance(s, str)]
+    if odd:
+        raise ScenarioError(f"--controllers: a controller is named by a string, got {odd[0]!r}")
     names = [s.strip() for s in items if s.strip()]
     if not names:
         raise ScenarioError(
@@ -231,6 +241,38 @@ def parse_controller_names(text: str | Sequence[str] | None) -> list[str]:
             f"--controllers: unknown controller {unknown[0]!r} (known: {', '.join(CONTROLLERS)})"
         )
     return list(dict.fromkeys(names))
+
+
+def comparison_scenarios(
+    scenario: Scenario, names: Sequence[str]
+) -> tuple[BaselinesConfig, dict[str, list[str]], dict[str, Scenario | NotApplicableError]]:
+    """Every controller's scenario, each built once: what :func:`compare` runs.
+
+    Returns the matched baselines and the gains the rule filled (:func:`matched_baselines`),
+    and by name the scenario to run or, for a model-based law on a plant without the model
+    it needs, why it does not apply (a row of the comparison).
+
+    Raises
+    ------
+    ScenarioError
+        The plant or the reference cannot be built, or a controller's table has a wrong value
+        (the message starts with the controller's name): bad input, before anything runs.
+    """
+    # The plant and the reference must build, whichever controller runs.
+    plant, reference, _ = scenario.build()
+    baselines, filled = matched_baselines(scenario, plant, reference)
+    scenarios: dict[str, Scenario | NotApplicableError] = {}
+    for name in names:
+        sc = comparison_scenario(scenario, name, baselines)
+        try:
+            sc.build()
+        except NotApplicableError as exc:
+            scenarios[name] = exc
+            continue
+        except ScenarioError as exc:
+            raise ScenarioError(f"{name}: {exc}") from None
+        scenarios[name] = sc
+    return baselines, filled, scenarios
 
 
 def comparison_scenario(
@@ -482,16 +524,12 @@ def compare(
         one up to the interrupt.
     """
     names = parse_controller_names(controllers)
-    # The plant and the reference must build, whichever controller runs.
-    plant, reference, _ = scenario.build()
-    baselines, filled = matched_baselines(scenario, plant, reference)
+    baselines, filled, scenarios = comparison_scenarios(scenario, names)
     result = Comparison(scenario, baselines=baselines, filled=filled)
     for name in names:
-        sc = comparison_scenario(scenario, name, baselines)
-        try:
-            sc.build()
-        except ScenarioError as exc:
-            result.runs.append(ControllerRun(name, _failed_metrics(name, f"not built: {exc}")))
+        sc = scenarios[name]
+        if isinstance(sc, NotApplicableError):
+            result.runs.append(ControllerRun(name, _failed_metrics(name, f"not built: {sc}")))
             continue
 
         def update(fraction: float, name: str = name) -> None:

@@ -34,7 +34,7 @@ from .controllers.ranb import ranb_controller
 from .controllers.sliding_mode import sliding_mode_controller
 from .nn.rbf import RBFNetwork
 from .plants.arm2 import arm2_plant
-from .plants.base import Plant
+from .plants.base import ModelUnavailableError, Plant
 from .plants.usv import usv_plant
 from .references import (
     Reference,
@@ -51,6 +51,7 @@ else:  # pragma: no cover
 
 __all__ = [
     "Scenario",
+    "NotApplicableError",
     "ScenarioError",
     "builtin_scenarios",
     "load_scenario",
@@ -60,6 +61,11 @@ __all__ = [
 
 class ScenarioError(ValueError):
     """A scenario that cannot be used; the message names the file or key and the problem."""
+
+
+class NotApplicableError(ScenarioError):
+    """A section that cannot be built for this plant (a model-based controller on a plant
+    without the model it needs), as opposed to a value that is wrong."""
 
 
 Gain = float | list[float] | list[list[float]]
@@ -638,15 +644,18 @@ class Scenario(_Section):
             )
         return plant, reference, controller
 
-    def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
-        """A new scenario with dotted-key overrides applied (validated again)."""
+    def with_overrides(self, overrides: dict[str, Any], label: str = "--set") -> Scenario:
+        """A new scenario with dotted-key overrides applied (validated again).
+
+        ``label`` names where the keys came from in the error of a malformed one.
+        """
         # Only the keys that were set (and every section's kind, the tag of its union): the
         # new scenario states what this one stated plus the overrides, as
         # load_scenario(source, overrides) would (the comparison fills the baseline gains a
         # scenario does not state by its rule).
         data = self.model_dump(mode="python", exclude_unset=True)
         _restore_kinds(data, self.model_dump(mode="python"))
-        _apply_overrides(data, overrides)
+        _apply_overrides(data, overrides, label)
         return _validate(data, "override")
 
 
@@ -655,6 +664,8 @@ def _in_section(section: str, fn: Any, *args: Any) -> Any:
         return fn(*args)
     except ScenarioError:
         raise
+    except ModelUnavailableError as exc:
+        raise NotApplicableError(f"{section}: {exc}") from None
     except (ValueError, FileNotFoundError, ArithmeticError) as exc:
         # ArithmeticError: a value within its type's range whose arithmetic overflows (a box
         # of 1e308 on each side) is bad input like any other.
@@ -711,24 +722,29 @@ def _validate(data: dict[str, Any], source: str) -> Scenario:
         raise ScenarioError(_format_error(err, source)) from None
 
 
-def _set_dotted(data: dict[str, Any], key: str, value: Any) -> None:
+def _set_dotted(data: dict[str, Any], key: str, value: Any, label: str = "--set") -> None:
     parts = key.split(".")
     if not all(parts):
-        raise ScenarioError(f"--set {key}: malformed key")
+        raise ScenarioError(f"{label} {key}: malformed key")
     if "[" in key:
         name = key.split("[")[0]
         raise ScenarioError(
-            f"--set {key}: a list is set whole (--set '{name}=[...]'); an [index] is for a "
-            "campaign's [[vary]] keys"
+            f"{label} {key}: a list is set whole ({label} '{name}=[...]'); an [index] is for "
+            "a campaign's [[vary]] keys"
         )
     node = data
-    for part in parts[:-1]:
+    for depth, part in enumerate(parts[:-1]):
         child = node.get(part)
         if child is None:
             child = {}
+            # A section the scenario leaves out has its defaults, kind included: the tag
+            # of its union must come with the first key set in it.
+            kind = getattr(Scenario.model_fields.get(part), "default", None) if depth == 0 else None
+            if getattr(kind, "kind", None) is not None:
+                child["kind"] = kind.kind
             node[part] = child
         if not isinstance(child, dict):
-            raise ScenarioError(f"--set {key}: {part} is a value, not a table")
+            raise ScenarioError(f"{label} {key}: {part} is a value, not a table")
         node = child
     if parts[-1] == "kind" and len(parts) == 2 and parts[0] in Scenario.model_fields:
         default = Scenario.model_fields[parts[0]].default
@@ -749,10 +765,10 @@ def _restore_kinds(data: dict[str, Any], full: dict[str, Any]) -> None:
             _restore_kinds(value, full[key])
 
 
-def _apply_overrides(data: dict[str, Any], overrides: dict[str, Any]) -> None:
+def _apply_overrides(data: dict[str, Any], overrides: dict[str, Any], label: str = "--set") -> None:
     # Kinds first: switching a section's kind resets it, so its other keys apply afterwards.
     for key in sorted(overrides, key=lambda k: not k.endswith(".kind")):
-        _set_dotted(data, key, overrides[key])
+        _set_dotted(data, key, overrides[key], label)
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
@@ -799,7 +815,12 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None) -
         Missing file, malformed TOML, unknown key, wrong type, out-of-range value.
     """
     path = Path(source)
-    if path.suffix == ".toml" or path.exists():
+    entry = resources.files("eltrack") / "scenarios" / f"{source}.toml"
+    # A bare built-in name is the built-in, whatever the working directory holds (a folder
+    # of that name is what `--out arm2` makes); a file of that name is read by its path,
+    # `./arm2`.
+    builtin = isinstance(source, str) and source == path.name and not path.suffix
+    if not (builtin and entry.is_file()) and (path.suffix == ".toml" or path.exists()):
         if path.is_dir():
             raise ScenarioError(f"{path}: is a folder, not a scenario file")
         if not path.is_file():
@@ -808,7 +829,6 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None) -
         label = str(path)
         default_name = path.stem
     else:
-        entry = resources.files("eltrack") / "scenarios" / f"{source}.toml"
         if not entry.is_file():
             names = ", ".join(builtin_scenarios())
             raise ScenarioError(f"{source}: no such file or built-in scenario (built-in: {names})")

@@ -14,6 +14,7 @@ recorded samples of the steady-state window (notes §7), and compared with |z(t)
 
 from __future__ import annotations
 
+import json
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -199,8 +200,16 @@ class Sweep:
         return out
 
     def to_csv(self) -> str:
-        """The table as CSV."""
-        return to_csv(self.rows(), self.columns(), self.actuators)
+        """The table as CSV; a swept value that is a list or a table is one cell, as JSON."""
+        # Not expanded per actuator like the metrics: the swept key's entries need not be
+        # per actuator (an initial position is per coordinate), nor of one length per row.
+        rows = [
+            {**row, self.key: json.dumps(row[self.key])}
+            if isinstance(row[self.key], (list, tuple, dict))
+            else row
+            for row in self.rows()
+        ]
+        return to_csv(rows, self.columns(), self.actuators)
 
     def to_markdown(self) -> str:
         """A Markdown table of the main columns (the CSV has every metric)."""
@@ -210,10 +219,13 @@ class Sweep:
                      "within_bound_fraction"]  # fmt: skip
         cols.append("status")
         sim = self.scenario.simulation
-        head = (
-            f"Scenario `{self.scenario.name}` swept along `{self.key}` "
-            f"(T = {sim.horizon:g} s, dt = {sim.dt:g} s).\n\n"
-        )
+        if self.key.split(".")[0] == "simulation":
+            # The swept key sets the run's own horizon or step: the base scenario's would be
+            # wrong for every row.
+            steps = "T and dt as each row sets them"
+        else:
+            steps = f"T = {sim.horizon:g} s, dt = {sim.dt:g} s"
+        head = f"Scenario `{self.scenario.name}` swept along `{self.key}` ({steps}).\n\n"
         return head + to_markdown(self.rows(), cols)
 
     def table(self) -> Table:
@@ -265,7 +277,8 @@ class Sweep:
         ax.set_xlabel(self.key)
         ax.set_ylabel("error norm")
         ax.set_title("steady state along the parameter (red: run stopped)")
-        ax.legend(fontsize=7, loc="best")
+        if ax.get_legend_handles_labels()[0]:  # nothing to label when every run stopped early
+            ax.legend(fontsize=7, loc="best")
         if self.has_theorem:
             ax = axes[1]
             lows: list[float] = []
@@ -349,11 +362,12 @@ def sweep(
         On Ctrl-C: its ``result`` is the sweep of the values run so far, the last one up to
         the interrupt.
     """
+    values = [v.item() if isinstance(v, np.generic) else v for v in values]
     if not values:
         raise ScenarioError("--values: needs at least one value")
     scenarios = []
     for value in values:
-        sc = scenario.with_overrides({key: value})
+        sc = scenario.with_overrides({key: value}, label="--param")
         sc.build()
         scenarios.append(sc)
     result = Sweep(scenario, key)

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ..plants.base import Plant
+from ..plants.base import ModelUnavailableError, Plant
 from ..specialize import cacheable, specialize
 from .base import MONITORS, OK, Controller, gain_matrix
 from .gain_rules import matched_pd_gains
@@ -126,9 +126,13 @@ def computed_torque_controller(
     """
     model = plant.nominal if model is None else model
     if model is None:
-        raise ValueError(f"plant {plant.name!r} has no nominal model for computed torque")
+        raise ModelUnavailableError(
+            f"plant {plant.name!r} has no nominal model for computed torque"
+        )
     if model.inertia is None or model.coriolis is None or model.gravity is None:
-        raise ValueError(f"plant {model.name!r} has no Euler-Lagrange view for computed torque")
+        raise ModelUnavailableError(
+            f"plant {model.name!r} has no Euler-Lagrange view for computed torque"
+        )
     if model.n != plant.n:
         raise ValueError(f"model has {model.n} coordinates, the plant has {plant.n}")
     n = plant.n

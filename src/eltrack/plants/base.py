@@ -35,7 +35,14 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Plant", "StateGroup", "check_factors", "load_parameter_data", "vector"]
+__all__ = [
+    "ModelUnavailableError",
+    "Plant",
+    "StateGroup",
+    "check_factors",
+    "load_parameter_data",
+    "vector",
+]
 
 
 def check_factors(mass_factor: float, **others: float) -> None:
@@ -91,6 +98,12 @@ def vector(value: Any, size: int, label: str) -> np.ndarray:
     if arr.shape != (size,):
         raise ValueError(f"{label}: expected {size} entries, got shape {arr.shape}")
     return arr
+
+
+class ModelUnavailableError(ValueError):
+    """The plant has no model of the kind asked for (an Euler-Lagrange view, a nominal
+    model): a model-based controller does not apply to it. Not bad input: ``compare`` makes
+    such a controller a row that says so."""
 
 
 @dataclass(frozen=True)
@@ -186,7 +199,7 @@ class Plant:
     def el_matrices(self, p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
         """``(D(p), V(p, v), G(p))`` of the EL view in generalized coordinates."""
         if self.inertia is None:
-            raise NotImplementedError(f"plant {self.name!r} has no Euler-Lagrange view")
+            raise ModelUnavailableError(f"plant {self.name!r} has no Euler-Lagrange view")
         n = self.n
         D = np.empty(n * n)
         V = np.empty(n * n)
