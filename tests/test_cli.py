@@ -124,6 +124,24 @@ def test_stopped_run_keeps_its_files_and_exits_1(tmp_path):
     assert (out / "results.nc").exists() and (out / "fig1_trajectory.png").exists()
 
 
+def test_a_write_that_fails_ends_with_one_line_and_exit_1(tmp_path, monkeypatch):
+    # A full disk, at the figures: the data files are whole, the command says what failed.
+    import errno
+
+    import eltrack.plots
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(eltrack.plots, "save_figure", full)
+    out = tmp_path / "full"
+    result = runner.invoke(app, ["run", "paper_usv", "--out", str(out),
+                                 "--set", "simulation.horizon=0.5"])  # fmt: skip
+    assert result.exit_code == 1, _text(result)
+    assert "No space left on device" in _text(result) and "Traceback" not in _text(result)
+    assert json.loads((out / "metrics.json").read_text())["status"] == "ok"
+
+
 BAD = [
     (["--set", "controller.nonsense=1"], "controller.nonsense: unknown key"),
     (["--set", 'controller.sigma="high"'], "controller.sigma"),

@@ -157,7 +157,7 @@ def test_a_controller_the_plant_has_no_model_for_is_a_row(tmp_path, monkeypatch)
     ("override", "controller", "message"),
     [
         ({"baselines.sliding_mode.switching_gain": [1, 2]}, "sliding_mode_sat", "switching_gain"),
-        ({"baselines.pid.input_scale": 0.0}, "pid", "B"),
+        ({"baselines.pid.input_scale": 0.0}, "pid", "input_scale"),
     ],
 )
 def test_a_wrong_baseline_value_is_bad_input_before_any_run(override, controller, message):
@@ -181,7 +181,10 @@ def test_cli_compare(tmp_path):
             "--set", "baselines.pid.input_scale=0"]  # fmt: skip
     bad = runner.invoke(app, args)
     assert bad.exit_code == 2, _text(bad)
-    assert _text(bad).startswith("error: pid: controller.B:") and not (tmp_path / "b").exists()
+    assert (
+        _text(bad).startswith("error: pid: controller.input_scale:")
+        and not (tmp_path / "b").exists()
+    )
 
 
 # --- sweep -------------------------------------------------------------------------------------

@@ -37,3 +37,19 @@ def test_with_one_coordinate_the_trajectory_is_its_phase_portrait(short_run):
     np.testing.assert_array_equal(curves["actual"][:, 1], one.v.isel(coord=0).values)
     np.testing.assert_array_equal(curves["reference"][:, 1], one.p_d_dot.isel(coord=0).values)
     assert ax.get_ylabel().startswith(f"d{one.coord.values[0]}/dt")
+
+
+def test_figures_a_result_cannot_have_are_not_left_from_an_earlier_run(short_run, tmp_path):
+    from eltrack.plots import PAPER_FIGURES, save_paper_figures
+
+    save_paper_figures(short_run, tmp_path)
+    assert len(list(tmp_path.glob("fig*.png"))) == len(PAPER_FIGURES)
+    pid = run_scenario(
+        load_scenario("paper_usv", {"simulation.horizon": 1.0, "controller.kind": "pid"})
+    )
+    drawn = {p.stem for p in save_paper_figures(pid, tmp_path)}
+    on_disk = {p.stem for p in tmp_path.glob("fig*")}
+    assert on_disk == drawn and "fig5_C_hat" not in on_disk  # a PID has no Ĉ
+    # Drawing some figures by name leaves the others alone (a campaign's figure tasks).
+    save_paper_figures(short_run, tmp_path, ["fig5_C_hat"])
+    assert {p.stem for p in tmp_path.glob("fig*")} == drawn | {"fig5_C_hat"}

@@ -48,6 +48,11 @@ def test_overrides_parse_toml_values():
         "paper_usv", parse_overrides(["controller.sigma=0.1", "simulation.horizon=10"])
     )
     assert s.controller.sigma == 0.1 and s.simulation.horizon == 10.0
+    # What starts like a list, a table or a string and does not parse is a typo, not a word.
+    with pytest.raises(ScenarioError, match=r"--set controller.K1: '\[6, 6' is not a TOML value"):
+        parse_overrides(["controller.K1=[6, 6"])
+    with pytest.raises(ScenarioError, match="holds more than one value"):
+        parse_overrides(["controller.sigma=0.1\nx = 2"])
 
 
 @pytest.mark.parametrize(
@@ -64,6 +69,17 @@ def test_overrides_parse_toml_values():
         ({"simulation.horizon": float("nan")}, "simulation.horizon"),
         ({"plant.mass_factor": float("nan")}, "plant.mass_factor"),
         ({"controller.kind": "nonsense"}, "unknown kind 'nonsense'"),
+        # A value of several allowed shapes: the message is the shape's own, not the first
+        # alternative's ("should be 'nominal'" for a matrix with a NaN).
+        ({"controller.K1": float("nan")}, "controller.K1: Input should be a finite number"),
+        ({"controller.K1": [6.0, float("inf"), 6.0]}, "controller.K1.1: Input should be a finite"),
+        (
+            {"controller.C2_hat_init": [[float("nan"), 0, 0], [0, 1, 0], [0, 0, 1]]},
+            "controller.C2_hat_init.0.0: Input should be a finite number",
+        ),
+        ({"simulation.record_every": 2**64}, "simulation.record_every: Input should be less"),
+        ({"name": "/tmp/elsewhere"}, "name: must be a plain name"),
+        ({"name": ".."}, "name: must be a plain name"),
     ],
 )
 def test_bad_values_name_their_key(overrides, message):
@@ -81,6 +97,9 @@ def test_bad_values_name_their_key(overrides, message):
         ),
         ({"controller.K1": [6.0, 6.0]}, "controller.K1"),
         ({"plant.parameters": "/nonexistent/ship.toml"}, "plant"),
+        ({"plant.parameters": __file__}, "plant.parameters: .*not a TOML file of ship parameters"),
+        # Finite factors whose model overflows: named before any run, not a stopped run.
+        ({"plant.mass_factor": 1e308}, "plant: the usv plant's parameters are not finite"),
     ],
 )
 def test_inconsistent_scenarios_fail_at_build(overrides, message):
@@ -98,6 +117,21 @@ def test_missing_and_malformed_files(tmp_path):
         load_scenario(bad)
     with pytest.raises(ScenarioError, match="no such file or built-in"):
         load_scenario("not_a_scenario")
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes(b'name = "caf\xe9"\n')
+    with pytest.raises(ScenarioError, match=r"latin.toml: not UTF-8 text \(byte 0xe9"):
+        load_scenario(latin)
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes(b'\xef\xbb\xbfname = "with_bom"\n')
+    assert load_scenario(bom).name == "with_bom"  # an editor's byte-order mark is skipped
+    # A section without a kind is of its default's kind: the real problem is named.
+    partial = tmp_path / "partial.toml"
+    partial.write_text("[controller]\nsigma = nan\n")
+    with pytest.raises(ScenarioError, match="controller.sigma: Input should be a finite"):
+        load_scenario(partial)
+    partial.write_text("[controller]\nsigma = 0.2\n[plant]\nmass_factor = 2.0\n")
+    sc = load_scenario(partial)
+    assert (sc.controller.kind, sc.controller.sigma, sc.plant.mass_factor) == ("ranb", 0.2, 2.0)
 
 
 def test_a_file_without_a_name_is_named_for_itself(tmp_path):

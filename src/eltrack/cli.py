@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import gc
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -78,6 +80,25 @@ def _writable_folder(out: Path) -> None:
         raise _fail(f"--out {out}: cannot write there ({exc.strerror or exc})") from None
 
 
+@contextmanager
+def _writing(out: Path) -> Iterator[None]:
+    """A write that fails (a full disk) ends the command with one line, not a traceback.
+
+    Every file goes through a temporary name, so what was written before is whole and the
+    file that failed is absent. Exit 1: the results are not all there.
+    """
+    try:
+        yield
+    except OSError as exc:
+        err_console.print(
+            f"[bold red]error:[/] writing into {escape(str(out))}: {escape(str(exc))} (the "
+            "files written before are whole; the one that failed is not there)",
+            highlight=False,
+            soft_wrap=True,
+        )
+        raise typer.Exit(EXIT_STOPPED) from None
+
+
 def _interrupted(where: str, kept: str) -> typer.Exit:
     # Ctrl-C while runs stepped: what they had done is written by then (a second Ctrl-C while
     # writing ends the command; each file is whole or absent).
@@ -120,8 +141,9 @@ def _execute(scenario: Scenario, out: Path) -> None:
 
         ds, stop = kept_on_interrupt(run_scenario, scenario, progress=update)
         progress.update(task, description="writing results")
-        metrics = write_run(ds, out, figures=False)
-        drawn = save_paper_figures(ds, out)
+        with _writing(out):
+            metrics = write_run(ds, out, figures=False)
+            drawn = save_paper_figures(ds, out)
     total = time.perf_counter() - start
     console.print(metrics_table(metrics, title=f"{scenario.name}: metrics"))
     console.print(
@@ -282,7 +304,8 @@ def compare(
 
         result, stop = kept_on_interrupt(run_comparison, sc, names, progress=update)
         progress.update(task, description="writing results")
-        written = result.write(folder)
+        with _writing(folder):
+            written = result.write(folder)
     console.print(result.table())
     console.print(
         f"wrote {folder}/comparison.csv, comparison.md, comparison.json and "
@@ -328,7 +351,8 @@ def sweep(
 
         result, stop = kept_on_interrupt(run_sweep, sc, param, parsed, progress=update)
         progress.update(task, description="writing results")
-        result.write(folder)
+        with _writing(folder):
+            result.write(folder)
     console.print(result.table())
     console.print(f"wrote {folder}/sweep.csv, sweep.md and sweep figure", highlight=False)
     if stop is not None:

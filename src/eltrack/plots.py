@@ -278,7 +278,8 @@ def save_paper_figures(
     """All figures whose variables the result has (a baseline has no Ĉ, Ŵ, λ̂).
 
     Drawn from :func:`thin` of the result: at most 10 001 samples per curve. ``names``
-    restricts them to those of :data:`PAPER_FIGURES` named.
+    restricts them to those of :data:`PAPER_FIGURES` named. A figure the result cannot have
+    is removed from ``folder`` if an earlier run left it there.
     """
     if isinstance(names, str):
         names = (names,)
@@ -293,4 +294,9 @@ def save_paper_figures(
         if all(v in ds for v in needs) and ds.sizes.get("time", 0) > 0:
             fig, _ = fn(ds)
             written += save_figure(fig, folder, name)
+        else:
+            # A figure this result cannot have (a baseline has no Ĉ; a run stopped at t = 0
+            # has no series) must not be left from an earlier run in the same folder.
+            for ext in ("png", "svg"):
+                (Path(folder) / f"{name}.{ext}").unlink(missing_ok=True)
     return written

@@ -21,7 +21,7 @@ import numpy as np
 import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from .controllers.base import Controller
+from .controllers.base import Controller, input_scale_matrix
 from .controllers.computed_torque import computed_torque_controller
 from .controllers.gain_rules import (
     input_scale,
@@ -520,7 +520,10 @@ class PidControllerConfig(_Section):
             Kp=np.asarray(self.Kp, float),
             Ki=np.asarray(self.Ki, float),
             Kd=np.asarray(self.Kd, float),
-            B=input_scale(self.input_scale, plant.nominal_inverse_inertia, n),
+            # Checked here under the scenario's own key (the builder's argument is B).
+            B=input_scale_matrix(
+                input_scale(self.input_scale, plant.nominal_inverse_inertia, n), n, "input_scale"
+            ),
             feedforward=self.feedforward,
         )
 
@@ -571,7 +574,10 @@ class SlidingModeControllerConfig(_Section):
             switching=self.switching,
             Lambda=np.asarray(self.Lambda, float),
             K=np.asarray(self.K, float),
-            B=input_scale(self.input_scale, plant.nominal_inverse_inertia, n),
+            # Checked here under the scenario's own key (the builder's argument is B).
+            B=input_scale_matrix(
+                input_scale(self.input_scale, plant.nominal_inverse_inertia, n), n, "input_scale"
+            ),
         )
 
 
@@ -600,7 +606,9 @@ class SimulationConfig(_Section):
 
     dt: float = Field(1e-3, gt=0)
     horizon: float = Field(100.0, gt=0)
-    record_every: int = Field(10, ge=1)
+    # At most int64's largest: the kernels count steps in int64 (a larger value records the
+    # first and the last sample only, like any value beyond the run's steps).
+    record_every: int = Field(10, ge=1, le=2**63 - 1)
     late_start: float = Field(20.0, ge=0)
 
 
@@ -615,13 +623,23 @@ class Scenario(_Section):
     simulation: SimulationConfig = SimulationConfig()
     baselines: BaselinesConfig = BaselinesConfig()
 
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, v: str) -> str:
+        # The name is the default output folder (out/<name>) and a part of file names.
+        if not v.strip() or v in (".", "..") or "/" in v or "\\" in v or "\0" in v:
+            raise ValueError("must be a plain name, no path (it names the output folder)")
+        return v
+
     def to_toml(self) -> str:
         """The scenario as TOML text, every value explicit (it reloads to an equal scenario)."""
         return tomli_w.dumps(self.model_dump(mode="python"))
 
     def build(self) -> tuple[Plant, Reference, Controller]:
         """Build plant, reference and controller; errors name the section at fault."""
-        plant = _in_section("plant", self.plant.build)
+        # Overflow is reported by the plant's own check, not as numpy's warnings.
+        with np.errstate(over="ignore", invalid="ignore"):
+            plant = _in_section("plant", self.plant.build)
         reference = _in_section("reference", self.reference.build, plant)
         controller = _in_section("controller", self.controller.build, plant)
         if reference.n != plant.n:
@@ -675,9 +693,28 @@ def _in_section(section: str, fn: Any, *args: Any) -> Any:
         ) from None
 
 
+def _branch_at(loc: tuple[Any, ...]) -> int | None:
+    """Index of the first union branch in an error's location (``float``, ``list[float]``,
+    ``literal['nominal']``: pydantic's names of the alternatives of a union), or None."""
+    for i, part in enumerate(loc):
+        if isinstance(part, str) and ("[" in part or part in ("float", "int", "str", "bool")):
+            return i
+    return None
+
+
 def _format_error(err: ValidationError, source: str) -> str:
-    first = err.errors()[0]
-    parts = first["loc"]
+    errors = err.errors()
+    first = errors[0]
+    group = [first]
+    at = _branch_at(first["loc"])
+    if at is not None:
+        # A value that several types accept (a gain: a number, a vector or a matrix) fails
+        # once per alternative; the deepest failure is the one that looked inside the value
+        # (a NaN entry of a matrix), the others only say it is not of their type.
+        prefix = first["loc"][:at]
+        group = [e for e in errors if e["loc"][:at] == prefix and _branch_at(e["loc"]) == at]
+        first = max(group, key=lambda e: len(e["loc"]))
+    parts = tuple(p for i, p in enumerate(first["loc"]) if i != at)
     loc = ".".join(
         str(p) for i, p in enumerate(parts) if not _is_union_tag(p, parts[i - 1] if i else None)
     )
@@ -687,10 +724,10 @@ def _format_error(err: ValidationError, source: str) -> str:
         what = f"unknown kind {first['input'].get('kind')!r}"
         loc = loc or "kind"
     else:
-        what = first["msg"]
+        what = first["msg"].removeprefix("Value error, ")
         if "input" in first and not isinstance(first["input"], dict):
             what += f" (got {first['input']!r})"
-    extra = len(err.errors()) - 1
+    extra = len(errors) - len(group)
     more = f" (and {extra} more problem{'s' if extra > 1 else ''})" if extra else ""
     return f"{source}: {loc}: {what}{more}"
 
@@ -739,9 +776,9 @@ def _set_dotted(data: dict[str, Any], key: str, value: Any, label: str = "--set"
             child = {}
             # A section the scenario leaves out has its defaults, kind included: the tag
             # of its union must come with the first key set in it.
-            kind = getattr(Scenario.model_fields.get(part), "default", None) if depth == 0 else None
-            if getattr(kind, "kind", None) is not None:
-                child["kind"] = kind.kind
+            kind = _default_kind(part) if depth == 0 else None
+            if kind is not None:
+                child["kind"] = kind
             node[part] = child
         if not isinstance(child, dict):
             raise ScenarioError(f"{label} {key}: {part} is a value, not a table")
@@ -755,6 +792,12 @@ def _set_dotted(data: dict[str, Any], key: str, value: Any, label: str = "--set"
             node.clear()
             node.update(copy.deepcopy(template))
     node[parts[-1]] = value
+
+
+def _default_kind(section: str) -> str | None:
+    """The kind of a top-level section's default (``ranb`` for ``controller``), if it has one."""
+    field = Scenario.model_fields.get(section)
+    return getattr(getattr(field, "default", None), "kind", None)
 
 
 def _restore_kinds(data: dict[str, Any], full: dict[str, Any]) -> None:
@@ -780,11 +823,18 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
         key = key.strip()
         if not sep or not key:
             raise ScenarioError(f"--set {item!r}: expected KEY=VALUE")
+        raw = raw.strip()
         try:
-            value = tomllib.loads(f"v = {raw.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = raw.strip()
-        out[key] = value
+            parsed = tomllib.loads(f"v = {raw}")
+        except tomllib.TOMLDecodeError as exc:
+            # A bare word is a string (`--set reference.kind=circle`); what starts like a
+            # list, a table or a quoted string and does not parse is a typo, not a word.
+            if raw[:1] in ("[", "{", '"', "'"):
+                raise ScenarioError(f"--set {key}: {raw!r} is not a TOML value ({exc})") from None
+            parsed = {"v": raw}
+        if len(parsed) != 1:
+            raise ScenarioError(f"--set {key}: {raw!r} holds more than one value")
+        out[key] = parsed["v"]
     return out
 
 
@@ -825,8 +875,14 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None) -
             raise ScenarioError(f"{path}: is a folder, not a scenario file")
         if not path.is_file():
             raise ScenarioError(f"{path}: file not found")
-        text = path.read_text()
         label = str(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(
+                f"{label}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position "
+                f"{exc.start}); TOML files are UTF-8"
+            ) from None
         default_name = path.stem
     else:
         if not entry.is_file():
@@ -836,10 +892,16 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None) -
         label = f"{source} (built-in)"
         default_name = source
     try:
-        data = tomllib.loads(text)
+        # An editor's byte-order mark is not TOML, and carries nothing.
+        data = tomllib.loads(text.removeprefix("\ufeff"))
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{label}: malformed TOML: {exc}") from None
     # A file without a name is named for itself (its default output folder, its titles).
     data.setdefault("name", default_name)
+    # A section without a kind is of its default's kind, as a section left out is.
+    for section, table in data.items():
+        kind = _default_kind(section) if isinstance(table, dict) else None
+        if kind is not None:
+            table.setdefault("kind", kind)
     _apply_overrides(data, overrides or {})
     return _validate(data, label)

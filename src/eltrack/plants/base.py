@@ -82,13 +82,16 @@ def load_parameter_data(source: str | Path, what: str) -> dict[str, Any]:
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():
             raise FileNotFoundError(f"{what} parameter file not found: {path}")
-        text = path.read_text()
-    else:
-        ref = resources.files("eltrack.plants") / "data" / f"{source}.toml"
-        if not ref.is_file():
-            raise FileNotFoundError(f"unknown {what} parameter set {source!r}")
-        text = ref.read_text()
-    return tomllib.loads(text)
+        try:
+            return tomllib.loads(path.read_text(encoding="utf-8"))
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ValueError(
+                f"parameters: {path}: not a TOML file of {what} parameters ({exc})"
+            ) from None
+    ref = resources.files("eltrack.plants") / "data" / f"{source}.toml"
+    if not ref.is_file():
+        raise FileNotFoundError(f"unknown {what} parameter set {source!r}")
+    return tomllib.loads(ref.read_text())
 
 
 def vector(value: Any, size: int, label: str) -> np.ndarray:
@@ -171,6 +174,21 @@ class Plant:
     gravity: Any = None
     nominal: Plant | None = None
     metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        # A factor or a parameter large enough to overflow float64 (a mass factor of 1e308)
+        # makes an infinite model, which would run and stop for a reason that hides it.
+        for label, values in (
+            ("parameters", self.params),
+            ("initial state", self.initial_state),
+            ("nominal inverse inertia", self.nominal_inverse_inertia),
+        ):
+            values = np.asarray(values)
+            if values.dtype.kind == "f" and not np.all(np.isfinite(values)):
+                raise ValueError(
+                    f"the {self.name} plant's {label} are not finite (a factor or a parameter "
+                    "too large for float64?)"
+                )
 
     @property
     def state_size(self) -> int:
