@@ -135,3 +135,61 @@ def test_each_numpy_model_steps_with_its_own_computed_torque():
         np.testing.assert_array_equal(stepped, tau)
         forces.append(tau)
     assert not np.allclose(forces[0], forces[1])
+
+
+def test_the_state_is_set_by_value_and_checked_and_reset_starts_again(controller, reference):
+    stepper = ControllerStepper(controller, reference, dt=1e-3)
+    assert np.all(np.isnan(stepper.errors[0]))  # no step yet
+    p, v = np.array([5.0, 0.0, np.pi / 2]), np.array([0.0, 1.0, 0.0])
+    first = stepper.step(0.0, p, v)
+    after_one = stepper.state
+    # A copy: writing into it changes nothing; assigning copies in, after the checks.
+    after_one[0] += 1.0
+    assert stepper.state[0] == after_one[0] - 1.0
+    buffer = np.zeros(controller.state_size + 50)
+    for bad, message in (
+        (buffer[:18], rf"state: expected {controller.state_size} entries"),
+        (np.full(controller.state_size, np.nan), "state is not finite"),
+        ("estimates", "state: expected"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            stepper.state = bad
+    assert not buffer.any()  # never written through
+    for attribute in ("controller", "reference"):
+        with pytest.raises(AttributeError):
+            setattr(stepper, attribute, None)
+    for bad_dt in (-1e-3, 0.0, True, "0.001"):
+        with pytest.raises(ValueError, match="dt must be"):
+            stepper.dt = bad_dt
+    # reset: the initial estimates and any time again; the same first step, bit for bit.
+    stepper.reset()
+    np.testing.assert_array_equal(stepper.state, controller.initial_state)
+    np.testing.assert_array_equal(stepper.step(0.0, p, v), first)
+    # An int64 state is converted by value, not read as float64 bytes.
+    stepper.reset(np.round(controller.initial_state).astype(np.int64))
+    np.testing.assert_array_equal(stepper.state, np.round(controller.initial_state))
+
+
+def test_measurements_and_times_that_are_not_real_numbers_are_refused(controller, reference):
+    stepper = ControllerStepper(controller, reference, dt=1e-3)
+    v = [0.0, 0.0, 0.0]
+    for bad in ([5 + 1j, 0, 0], {"x": 5}, ["a", "b", "c"]):
+        with pytest.raises(ValueError, match="p: expected 3 real numbers"):
+            stepper.step(0.0, bad, v)
+    for bad_t in ("0.5", True, [0.0]):
+        with pytest.raises(ValueError, match="t must be a number"):
+            stepper.step(bad_t, [5.0, 0.0, 0.0], v)
+
+
+def test_a_force_that_is_not_finite_is_named_by_its_value(controller, reference):
+    stepper = ControllerStepper(controller, reference, dt=1e-3)
+    with pytest.raises(ControllerStoppedError, match=r"control not finite \(value \["):
+        stepper.step(0.0, [1e308, 0.0, 0.0], [0.0, 0.0, 0.0])
+
+
+def test_a_plain_python_kernel_is_refused_by_name(controller, reference):
+    import dataclasses
+
+    python_law = dataclasses.replace(controller, kernel=controller.kernel.py_func)
+    with pytest.raises(ValueError, match="the controller's kernel is a plain Python function"):
+        ControllerStepper(python_law, reference, dt=1e-3)

@@ -70,10 +70,20 @@ def _compiled_step(
 
 
 def _number(value: Any, label: str) -> float:
+    # A bool or a string would convert (True -> 1.0, "0.5" -> 0.5); neither is a time.
+    if isinstance(value, (bool, np.bool_, str, bytes)) or np.ndim(value) != 0:
+        raise ValueError(f"{label} must be a number, got {value!r}")
     try:
         return float(value)
     except (TypeError, ValueError):
         raise ValueError(f"{label} must be a number, got {value!r}") from None
+
+
+def _positive(value: Any, label: str) -> float:
+    value = _number(value, label)
+    if not (np.isfinite(value) and value > 0.0):
+        raise ValueError(f"{label} must be positive, got {value}")
+    return value
 
 
 class ControllerStoppedError(RuntimeError):
@@ -100,16 +110,26 @@ class ControllerStepper:
     """
 
     def __init__(self, controller: Controller, reference: Reference, dt: float) -> None:
-        dt = _number(dt, "dt")
-        if not (np.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be positive, got {dt}")
+        self.dt = dt
         if reference.n != controller.n:
             raise ValueError(
                 f"dimension mismatch: reference n={reference.n}, controller n={controller.n}"
             )
-        self.controller = controller
-        self.reference = reference
-        self.dt = float(dt)
+        kernels = {
+            "the controller's kernel": controller.kernel,
+            "the controller's monitor": controller.monitor,
+            "the reference's kernel": reference.kernel,
+        }
+        for what, fn in kernels.items():
+            if not hasattr(fn, "py_func"):
+                # simulate() runs a plain Python component interpreted; a real-time loop
+                # should not, and the compiled step cannot call it.
+                raise ValueError(
+                    f"ControllerStepper needs compiled kernels: {what} is a plain Python "
+                    "function (compile it with numba.njit)"
+                )
+        self._controller = controller
+        self._reference = reference
         n = controller.n
         self._fn = _compiled_step(
             reference.kernel,
@@ -118,12 +138,52 @@ class ControllerStepper:
             n,
             controller.state_size,
         )
-        self.state = controller.initial_state.astype(np.float64).copy()
+        self._state = np.empty(controller.state_size)
         self._work = np.zeros(max(controller.work_size, 1))
         self._rates = np.zeros(max(controller.state_size, 1))
         self._ref = np.zeros(3 * n)
         self._tau = np.zeros(n)
         self._out = np.zeros(controller.out_size)
+        self.reset()
+
+    @property
+    def controller(self) -> Controller:
+        """The controller (fixed: the compiled step is built for its kernel and sizes)."""
+        return self._controller
+
+    @property
+    def reference(self) -> Reference:
+        """The reference (fixed, as the controller)."""
+        return self._reference
+
+    @property
+    def dt(self) -> float:
+        """Sample period in seconds; may be changed between steps (a positive number)."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value: float) -> None:
+        self._dt = _positive(value, "dt")
+
+    @property
+    def state(self) -> np.ndarray:
+        """A copy of the controller's state (its estimates: for the paper's law Ĉ1, Ĉ2, Ŵ,
+        λ̂_τ, λ̂_d, see ``controller.state_blocks``). Assign to set it (checked, copied in)."""
+        return self._state.copy()
+
+    @state.setter
+    def state(self, value: np.ndarray) -> None:
+        state = vector(value, self._controller.state_size, "state")
+        if not np.all(np.isfinite(state)):
+            raise ValueError("state is not finite")
+        self._state[:] = state
+
+    def reset(self, state: np.ndarray | None = None) -> None:
+        """Start again: the estimates back to the controller's initial state (or ``state``),
+        the kept work cleared, and the next step may come at any time."""
+        self.state = self._controller.initial_state if state is None else state
+        self._work[:] = 0.0
+        self._out[:] = np.nan  # no step yet: ``errors`` is NaN
         self._last_t = -np.inf
 
     def step(self, t: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -161,7 +221,7 @@ class ControllerStepper:
             v,
             self.reference.params,
             self.controller.params,
-            self.state,
+            self._state,
             self._work,
             self._rates,
             self._ref,
@@ -170,7 +230,9 @@ class ControllerStepper:
         )
         if status != OK:
             what = STATUS_MESSAGES.get(int(status), f"status {status}")
-            raise ControllerStoppedError(f"t = {t:g} s: {what} (value {self._out[-1]:.6g})")
+            # The fault value of the law, or for a force that is not finite the force itself.
+            value = self._tau if status == NONFINITE_CONTROL else f"{self._out[-1]:.6g}"
+            raise ControllerStoppedError(f"t = {t:g} s: {what} (value {value})")
         self._last_t = t
         return self._tau.copy()
 
@@ -184,6 +246,6 @@ class ControllerStepper:
 
     @property
     def errors(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(z1, z2)`` of the last step."""
+        """``(z1, z2)`` of the last step (NaN before the first)."""
         n = self.controller.n
         return self._out[:n].copy(), self._out[n : 2 * n].copy()

@@ -97,7 +97,14 @@ def load_parameter_data(source: str | Path, what: str) -> dict[str, Any]:
 def vector(value: Any, size: int, label: str) -> np.ndarray:
     """``value`` as a contiguous float64 vector of ``size`` entries, or a ValueError naming
     ``label``: the compiled kernels index their arguments without bounds checks."""
-    arr = np.ascontiguousarray(value, dtype=np.float64)
+    try:
+        raw = np.asarray(value)
+        # Complex values would lose their imaginary part with only a warning.
+        if raw.dtype.kind not in "biuf":
+            raise TypeError
+        arr = np.ascontiguousarray(raw, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label}: expected {size} real numbers, got {value!r}") from None
     if arr.shape != (size,):
         raise ValueError(f"{label}: expected {size} entries, got shape {arr.shape}")
     return arr

@@ -4,8 +4,10 @@ The factory captures the components' kernels in closures, which numba compiles a
 (architecture: "written once, compiled"). The same right-hand side drives
 
 - :func:`advance`-style single runs that record every ``record_every``-th sample,
-- batches of runs (one per parameter set) in :mod:`eltrack.sim.batch`,
-- one controller evaluation in a user's own loop (:class:`eltrack.realtime.ControllerStepper`).
+- batches of runs (one per parameter set) in :mod:`eltrack.sim.batch`.
+
+A user's own loop (:class:`eltrack.realtime.ControllerStepper`) calls the same compiled
+reference and controller kernels, without the plant, through its own small driver.
 
 The full state integrated by RK4 is ``y = [x_plant; controller state]`` (notes §5).
 
