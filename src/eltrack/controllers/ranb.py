@@ -57,6 +57,24 @@ def solve_loop(e: np.ndarray, f: np.ndarray) -> tuple[float, float]:
     return loop_root(float(e @ e), float(e @ f), float(f @ f))
 
 
+@njit(cache=True, inline="always")
+def _relative_deviation(params, oa, oc20, cs, oc2, n, work, od):
+    """``Δ = Ĉ2(0)^-1 (Ĉ2 - Ĉ2(0))`` into ``work[od:od+n*n]`` (row-major); returns |Δ|_F^2.
+
+    ``params[oa:]`` holds Ĉ2(0)^-1 and ``params[oc20:]`` Ĉ2(0), ``cs[oc2:]`` the estimate:
+    what ``c2_bound`` bounds.
+    """
+    dd = 0.0
+    for i in range(n):
+        for j in range(n):
+            d = 0.0
+            for k in range(n):
+                d += params[oa + i * n + k] * (cs[oc2 + k * n + j] - params[oc20 + k * n + j])
+            work[od + i * n + j] = d
+            dd += d * d
+    return dd
+
+
 # Dimensions of a specialized copy of the template (bound by ``specialize``; placeholders).
 N = Q = 0
 
@@ -148,15 +166,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
         # evaluation whatever the integrator. A function of Ĉ2 alone: the cache holds.
         clip = 1.0
         if rho > 0.0:
-            dd = 0.0
-            for i in range(n):
-                for j in range(n):
-                    d = 0.0
-                    for k in range(n):
-                        d += params[oA + i * n + k] * (
-                            cs[oC2 + k * n + j] - params[oC20 + k * n + j]
-                        )
-                    dd += d * d
+            dd = _relative_deviation(params, oA, oC20, cs, oC2, n, work, w_d)
             if dd > rho * rho:
                 clip = rho / np.sqrt(dd)
         for i in range(nn):
@@ -268,16 +278,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
         # a positive factor); where f > 0 and the rate Y points out (<G, Y> > 0),
         # Y -> Y - f <G, Y> / <G, Γ G> Γ G, so that df/dt is (1 - f) <G, Y> times a positive
         # factor: f never grows past 1 (|Δ|_F = ρ).
-        dd = 0.0
-        for i in range(n):
-            for j in range(n):
-                d = 0.0
-                for k in range(n):
-                    d += params[oA + i * n + k] * (
-                        cs[oC2 + k * n + j] - params[oInit + nn + k * n + j]
-                    )
-                work[w_d + i * n + j] = d
-                dd += d * d
+        dd = _relative_deviation(params, oA, oC20, cs, oC2, n, work, w_d)
         fproj = ((1.0 + _C2_EPS) * dd - rho * rho) / (_C2_EPS * rho * rho)
         if fproj > 0.0:
             gy = 0.0
