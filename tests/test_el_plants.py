@@ -333,7 +333,13 @@ def _zero_g(p):
         (lambda p: np.eye(3), _zero_v, _zero_g, "inertia D\\(p\\) .* has shape \\(3, 3\\)"),
         (_unit, lambda p, v: np.zeros(2), _zero_g, "coriolis V\\(p, v\\) .* shape \\(2,\\)"),
         (_unit, _zero_v, lambda p: np.array([np.nan, 0.0]), "gravity G\\(p\\) .* not finite"),
-        (_unit, _zero_v, lambda p: "up", "gravity G\\(p\\) .* not a numeric array"),
+        (_unit, _zero_v, lambda p: "up", "gravity G\\(p\\) .* not an array of real numbers"),
+        (
+            lambda p: np.array([[1 + 1j, 0], [0, 1]]),
+            _zero_v,
+            _zero_g,
+            "inertia D\\(p\\) .* not an array of real numbers",
+        ),
         (_unit, _zero_v, lambda p: 1 / 0, "gravity: calling it .* failed: division by zero"),
         # A forgotten return: named, not taken for the next term (V = I is positive definite).
         (lambda p: None, lambda p, v: np.eye(2), _zero_g, "inertia D\\(p\\) .* returned None"),
@@ -733,3 +739,31 @@ def test_a_compiled_function_that_does_not_compile_says_why():
 
     with pytest.raises(ValueError, match="inertia: calling it .* Unknown attribute 'no_such_attr"):
         el_plant(inertia, njit(_zero_v), njit(_zero_g), [0.0, 0.0])
+
+
+def test_a_python_model_that_overrides_disturbance_is_disturbed():
+    # Implementing disturbance() is enough (docs/plants.md); no flag to set as well.
+    from eltrack.plants.el import PythonModel, model_plant
+
+    class Pushed(PythonModel):
+        n = 1
+        name = "pushed"
+
+        def inertia(self, p):
+            return np.array([[2.0]])
+
+        def coriolis(self, p, v):
+            return np.array([[0.0]])
+
+        def gravity(self, p):
+            return np.array([0.0])
+
+        def disturbance(self, t):
+            return np.array([5.0])
+
+    plant = model_plant(Pushed(), [0.0])
+    # D v' = tau - d (eq. 1): with tau = 0 the push decelerates, v' = -5 / 2.
+    assert plant.derivative(0.0, [0.0, 0.0], [0.0])[1] == pytest.approx(-2.5, rel=1e-14)
+    quiet = Pushed()
+    quiet.has_disturbance = False  # an explicit setting still wins
+    assert model_plant(quiet, [0.0]).derivative(0.0, [0.0, 0.0], [0.0])[1] == 0.0

@@ -174,3 +174,7 @@ def test_a_built_in_name_is_the_built_in_whatever_the_folder_holds(tmp_path, mon
     assert load_scenario("./paper_usv").name == "mine"  # a file of that name, by its path
     with pytest.raises(ScenarioError, match="arm2: is a folder"):
         load_scenario("./arm2")
+    # The same for the parameter sets the built-ins name (plant.parameters = "arm2").
+    (tmp_path / "cybership2").mkdir()
+    assert load_scenario("arm2").build()[0].n == 2
+    assert load_scenario("paper_usv").build()[0].n == 3

@@ -129,6 +129,69 @@ def test_bad_urdf_input_is_named(tmp_path):
         urdf_plant("arm2", [0.0, 0.0, 0.0])
 
 
+_LINK = (
+    '<link name="{name}"><inertial><origin xyz="0 0 -0.5"/><mass value="{mass}"/>'
+    '<inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>'
+)
+_JOINT = (
+    '<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+    '<axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="10" velocity="5"/>{extra}</joint>'
+)
+
+
+def _chain(tmp_path, name, masses, kinds, extras=None):
+    """A URDF of a chain of links hanging from base, one joint each (y axes); a mass of None
+    is a link without <inertial>."""
+    links = ['<link name="base"/>'] + [
+        _LINK.format(name=f"l{i}", mass=m) if m is not None else f'<link name="l{i}"/>'
+        for i, m in enumerate(masses)
+    ]
+    extras = extras or [""] * len(kinds)
+    joints = [
+        _JOINT.format(
+            name=f"j{i}", kind=k, parent="base" if i == 0 else f"l{i - 1}", child=f"l{i}", extra=e
+        )  # fmt: skip
+        for i, (k, e) in enumerate(zip(kinds, extras, strict=True))
+    ]
+    path = tmp_path / f"{name}.urdf"
+    path.write_text(f'<robot name="{name}">' + "".join(links + joints) + "</robot>")
+    return str(path)
+
+
+def test_urdf_errors_urdfdom_steps_over_are_refused(tmp_path):
+    # urdfdom reports a <mass> that is not a number and loads the link massless: refused,
+    # with its reason, rather than run as another robot.
+    bad = _chain(tmp_path, "badmass", ["abc", 1.0], ["revolute", "revolute"])
+    with pytest.raises(ValueError, match=r"badmass.urdf does not load: Inertial: mass \[abc\]"):
+        urdf_plant(bad)
+    good = urdf_plant(_chain(tmp_path, "good", [1.0, 1.0], ["revolute", "revolute"]))
+    assert good.n == 2
+
+
+def test_mimic_continuous_and_massless_joints(tmp_path):
+    mimic = _chain(tmp_path, "mimic", [1.0, 1.0], ["revolute", "revolute"],
+                   ["", '<mimic joint="j0" multiplier="2"/>'])  # fmt: skip
+    with pytest.raises(ValueError, match="joint 'j1' of mimic.urdf mimics 'j0'"):
+        urdf_plant(mimic)
+    assert urdf_plant(mimic, locked_joints=["j1"]).n == 1  # locked, it is no coordinate
+    # A continuous joint can be locked at an angle: the chain below it is then rigid.
+    wheel = _chain(tmp_path, "wheel", [1.0, 1.0], ["continuous", "revolute"])
+    with pytest.raises(ValueError, match="joint 'j0' .* 2 position and 1 velocity"):
+        urdf_plant(wheel)
+    locked = urdf_plant(wheel, locked_joints=["j0"], locked_positions=[0.4])
+    upright = urdf_plant(wheel, locked_joints=["j0"], locked_positions=[0.0])
+    # The second link hangs 0.5 m below j1: its gravity torque m g l sin(θ0 + q1) turns with
+    # the angle j0 is locked at, and vanishes hanging straight down.
+    assert abs(locked.el_matrices([0.0], [0.0])[2][0] - 9.81 * 0.5 * math.sin(0.4)) < 1e-9
+    assert abs(upright.el_matrices([0.0], [0.0])[2][0]) < 1e-12
+    with pytest.raises(ValueError, match="locked_positions: given without locked_joints"):
+        urdf_plant(wheel, locked_positions=[0.4])
+    # A joint that moves only a massless link: no inertia, and the message says why.
+    tip = _chain(tmp_path, "tip", [1.0, None], ["revolute", "revolute"])
+    with pytest.raises(ValueError, match=r"URDF tip.urdf: .*not positive definite.*<inertial>"):
+        urdf_plant(tip)
+
+
 def test_urdf_panda_scenario_follows_a_feasible_reference():
     _needs_robot_data()
     scenario = load_scenario("urdf_panda")

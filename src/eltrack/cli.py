@@ -120,7 +120,7 @@ def _execute(scenario: Scenario, out: Path) -> None:
         raise _fail(str(exc)) from None
     _writable_folder(out)
     console.print(
-        f"[bold]{scenario.name}[/]: {scenario.description or ''}  "
+        f"[bold]{escape(scenario.name)}[/]: {escape(scenario.description or '')}  "
         f"(T = {scenario.simulation.horizon:g} s, dt = {scenario.simulation.dt:g} s)",
         highlight=False,
     )

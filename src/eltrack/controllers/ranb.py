@@ -399,8 +399,8 @@ def ranb_controller(
         0 (the paper's law) or a bound ρ in (0, 1): a smooth projection of (18) keeps
         ``|Ĉ2(0)^-1 (Ĉ2 - Ĉ2(0))|_F <= ρ``, so Ĉ2 stays invertible (its smallest singular
         value relative to Ĉ2(0)'s at least 1 - ρ) and the law (16) defined. The true C2 must
-        lie in that set for the paper's stability argument to carry over. A named variant
-        of the law (notes §5), never the default.
+        lie within ``ρ / sqrt(1.1)`` of that measure for the paper's stability argument to
+        carry over (docs/design.md). A named variant of the law (notes §5), never the default.
     rcond_min : float
         Ĉ2 counts as singular when its reciprocal condition number falls to this value.
     name : str

@@ -79,7 +79,11 @@ def load_parameter_data(source: str | Path, what: str) -> dict[str, Any]:
         No such file, or no such shipped set.
     """
     path = Path(source)
-    if path.suffix == ".toml" or path.exists():
+    ref = resources.files("eltrack.plants") / "data" / f"{source}.toml"
+    # A bare shipped name is the shipped set, whatever the working directory holds (as for
+    # scenario names: a folder `arm2` is what `--out arm2` makes); a file by its path.
+    shipped = isinstance(source, str) and source == path.name and not path.suffix
+    if not (shipped and ref.is_file()) and (path.suffix == ".toml" or path.exists()):
         if not path.is_file():
             raise FileNotFoundError(f"{what} parameter file not found: {path}")
         try:
@@ -88,7 +92,6 @@ def load_parameter_data(source: str | Path, what: str) -> dict[str, Any]:
             raise ValueError(
                 f"parameters: {path}: not a TOML file of {what} parameters ({exc})"
             ) from None
-    ref = resources.files("eltrack.plants") / "data" / f"{source}.toml"
     if not ref.is_file():
         raise FileNotFoundError(f"unknown {what} parameter set {source!r}")
     return tomllib.loads(ref.read_text())

@@ -415,7 +415,19 @@ class PythonModel:
 
     n: int = 0
     name: str = "python"
-    has_disturbance: bool = False
+    _has_disturbance: bool | None = None
+
+    @property
+    def has_disturbance(self) -> bool:
+        """Whether ``d(t)`` is evaluated: as set, or else whether the class overrides
+        :meth:`disturbance`."""
+        if self._has_disturbance is not None:
+            return self._has_disturbance
+        return type(self).disturbance is not PythonModel.disturbance
+
+    @has_disturbance.setter
+    def has_disturbance(self, value: bool) -> None:
+        self._has_disturbance = bool(value)
 
     def inertia(self, p: np.ndarray) -> np.ndarray:
         """``D(p)``, shape (n, n)."""
@@ -468,8 +480,23 @@ class PythonModel:
         out[:] = factor * np.asarray(self.gravity(np.array(p)), dtype=np.float64)
 
 
+def _real(value: Any) -> np.ndarray:
+    """``value`` as float64; complex values raise (numpy would drop their imaginary part with
+    only a warning), as does anything that is not numbers."""
+    raw = np.asarray(value)
+    if raw.dtype.kind not in "biuf":
+        raise TypeError(f"not real numbers (dtype {raw.dtype})")
+    return raw.astype(np.float64, copy=False)
+
+
 def _checked(value: Any, shape: tuple[int, ...], plant: str, what: str, t: float) -> np.ndarray:
-    arr = np.asarray(value, dtype=np.float64)
+    try:
+        arr = _real(value)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"plant {plant!r}: {what} returned {type(value).__name__} at t = {t:.6g} s, not an "
+            "array of real numbers"
+        ) from None
     if arr.shape != shape:
         raise ValueError(
             f"plant {plant!r}: {what} returned shape {arr.shape} at t = {t:.6g} s, expected {shape}"
@@ -617,10 +644,10 @@ def check_el_terms(
         if value is None:
             raise ValueError(f"{label} {where} returned None (a function without a return?)")
         try:
-            arr = np.asarray(value, dtype=np.float64)
+            arr = _real(value)
         except (TypeError, ValueError):
             raise ValueError(
-                f"{label} {where} is not a numeric array (got {type(value).__name__})"
+                f"{label} {where} is not an array of real numbers (got {type(value).__name__})"
             ) from None
         if arr.shape != shape:
             raise ValueError(f"{label} {where} has shape {arr.shape}, expected {shape}")

@@ -157,14 +157,27 @@ def load_urdf_model(
         except Exception as exc:  # the bindings raise ValueError or RuntimeError
             full = None
             error = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    if full is None:
-        # urdfdom says what is wrong on stderr; the exception only that the file is invalid.
-        reasons = [line.split(":", 1)[1].strip() for line in parser_output
-                   if line.startswith("Error:")]  # fmt: skip
+    # urdfdom says what is wrong on stderr; the exception only that the file is invalid. It
+    # also reports errors it then steps over (a <mass> that is not a number: the link loads
+    # massless), which would be a model other than the file's.
+    reasons = [line.split(":", 1)[1].strip() for line in parser_output
+               if line.startswith("Error:")]  # fmt: skip
+    if full is None or reasons:
         raise ValueError(f"URDF {path} does not load: {reasons[0] if reasons else error}")
     if parser_output:
         sys.stderr.write("\n".join(parser_output) + "\n")
     locked = list(locked_joints)
+    # Pinocchio reads a mimic joint as a coordinate of its own; locked, it is no coordinate.
+    mimic = [(joint, leader) for joint, leader in _mimic_joints(path) if joint not in locked]
+    if mimic:
+        joint, leader = mimic[0]
+        raise ValueError(
+            f"joint {joint!r} of {path.name} mimics {leader!r}: mimic joints are not supported "
+            "(each would become a coordinate of its own); lock it (plant.locked_joints) or "
+            "remove its <mimic>"
+        )
+    if locked_positions is not None and not locked:
+        raise ValueError("locked_positions: given without locked_joints (one per locked joint)")
     if locked:
         ids = []
         for name in locked:
@@ -184,9 +197,13 @@ def load_urdf_model(
                              f"entries, locked_joints has {len(locked)}")  # fmt: skip
         for jid, value in zip(ids, values, strict=True):
             joint = full.joints[jid]
-            if joint.nq != 1:
+            if joint.nq == 1:
+                q_ref[joint.idx_q] = value
+            elif joint.nq == 2 and joint.nv == 1:
+                # A continuous joint: its angle is held as (cos, sin).
+                q_ref[joint.idx_q : joint.idx_q + 2] = (np.cos(value), np.sin(value))
+            else:
                 raise ValueError(f"locked_joints: {full.names[jid]} is not a 1-DOF joint")
-            q_ref[joint.idx_q] = value
         model = pin.buildReducedModel(full, ids, q_ref)
     else:
         model = full
@@ -205,6 +222,21 @@ def load_urdf_model(
         raise ValueError("gravity: needs 3 finite entries (x, y, z in the base frame)")
     model.gravity.linear = g
     return model
+
+
+def _mimic_joints(path: Path) -> list[tuple[str, str]]:
+    """``(joint, the joint it mimics)`` for each ``<mimic>`` of a URDF (parsed already)."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError:  # urdfdom read it; a quirk of the XML is not ours to judge
+        return []
+    return [
+        (str(joint.get("name")), str(mimic.get("joint")))
+        for joint in root.iter("joint")
+        for mimic in joint.iter("mimic")
+    ]
 
 
 @contextmanager
@@ -363,24 +395,34 @@ def urdf_plant(
         units.append("m" if prismatic else "rad")
         forces.append("N" if prismatic else "N m")
     q0 = pin.neutral(model) if initial_position is None else initial_position
-    return model_plant(
-        shared,
-        q0,
-        initial_velocity,
-        disturbance_offset=disturbance_offset,
-        disturbance_sin=disturbance_sin,
-        disturbance_cos=disturbance_cos,
-        disturbance_frequency=disturbance_frequency,
-        mass_factor=mass_factor,
-        coriolis_factor=coriolis_factor,
-        gravity_factor=gravity_factor,
-        coordinates=names,
-        coordinate_units=units,
-        actuator_units=forces,
-        metadata={
-            "urdf": str(source),
-            "urdf_file": robot.name,
-            "locked_joints": list(locked_joints),
-            "joints": n,
-        },
-    )
+    try:
+        return model_plant(
+            shared,
+            q0,
+            initial_velocity,
+            disturbance_offset=disturbance_offset,
+            disturbance_sin=disturbance_sin,
+            disturbance_cos=disturbance_cos,
+            disturbance_frequency=disturbance_frequency,
+            mass_factor=mass_factor,
+            coriolis_factor=coriolis_factor,
+            gravity_factor=gravity_factor,
+            coordinates=names,
+            coordinate_units=units,
+            actuator_units=forces,
+            metadata={
+                "urdf": str(source),
+                "urdf_file": robot.name,
+                "locked_joints": list(locks),
+                "joints": n,
+            },
+        )
+    except ValueError as exc:
+        if "not positive definite" not in str(exc):
+            raise
+        # Pinocchio gives a link without <inertial> no mass: the joint that moves only it
+        # has no inertia, which is how such a file shows.
+        raise ValueError(
+            f"URDF {robot.name}: {exc} (a joint that moves only links without <inertial> or "
+            "of zero mass?)"
+        ) from None
