@@ -193,3 +193,19 @@ def test_a_plain_python_kernel_is_refused_by_name(controller, reference):
     python_law = dataclasses.replace(controller, kernel=controller.kernel.py_func)
     with pytest.raises(ValueError, match="the controller's kernel is a plain Python function"):
         ControllerStepper(python_law, reference, dt=1e-3)
+
+
+def test_the_control_loop_example_runs_and_tracks():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run(
+        [sys.executable, str(root / "examples" / "control_loop.py"), "--horizon", "2"],
+        capture_output=True, text=True, check=True, cwd=root,
+    )  # fmt: skip
+    lines = out.stdout.splitlines()
+    assert lines[0].startswith("2000 samples of 1 ms")
+    rms = float(lines[1].split()[-2])
+    assert 0.0 < rms < 0.01  # millimetres, as the simulated run
