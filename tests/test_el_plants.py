@@ -273,7 +273,7 @@ def test_a_model_that_raises_keeps_the_run_before_it():
     calls.update(n=0, limit=int(0.6 * calls["n"]))
     cut = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
     assert cut.attrs["status_code"] == MODEL_RAISED
-    assert "the plant's model raised: RuntimeError: gravity table ends" in cut.attrs["status"]
+    assert "a model raised: RuntimeError: gravity table ends" in cut.attrs["status"]
     # Kept: every sample before the stretch of steps in which it raised (a fiftieth of the
     # run), the last step before it included (a stop keeps its last moment), bit for bit.
     assert 1.0 < cut.attrs["stop_time"] < 1.3 and cut.time.values[-1] == cut.attrs["stop_time"]

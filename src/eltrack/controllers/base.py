@@ -62,7 +62,7 @@ STATUS_MESSAGES = {
     LOOP_GAIN: "loop gain |f| >= 1",
     NONFINITE_STATE: "state not finite",
     NONFINITE_CONTROL: "control not finite",
-    MODEL_RAISED: "the plant's model raised",
+    MODEL_RAISED: "a model raised",
     INTERRUPTED: "interrupted",
 }
 
