@@ -10,6 +10,7 @@ import math
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -221,7 +222,14 @@ def test_a_bad_folder_scheduler_or_run_count_exits_2(tmp_path):
     assert result.exit_code == 2 and "scheduler nohost:" in result.output, result.output
     assert dask.config.get("scheduler", None) == before
     # Checked before anything is printed or connected: one line, naming the problem.
-    for address, reason in [("nohost", "missing port number"), ("foo://x:1", "unknown address")]:
+    with socket.socket() as probe:  # a port nothing listens at once this closes
+        probe.bind(("127.0.0.1", 0))
+        closed = f"tcp://127.0.0.1:{probe.getsockname()[1]}"
+    for address, reason in [
+        ("nohost", "missing port number"),
+        ("foo://x:1", "unknown address"),
+        (closed, "cannot connect (Connection refused)"),
+    ]:
         result = CliRunner().invoke(
             app, ["campaign", str(spec), "--out", str(tmp_path / "o"), "--scheduler", address]
         )
@@ -628,9 +636,7 @@ def test_a_model_that_raises_is_a_row_of_its_own(tmp_path, monkeypatch):
         row = serial.sel(run=i)
         assert str(row["status"].values) == alone.attrs["status"]
         assert float(row["rms_z1"]) == compute_metrics(alone)["rms_z1"]
-    assert "a model raised: RuntimeError: theta beyond the table" in str(
-        serial["status"].values[1]
-    )
+    assert "a model raised: RuntimeError: theta beyond the table" in str(serial["status"].values[1])
     assert 0.0 < float(serial["stop_time"].values[1]) < 3.0
 
 

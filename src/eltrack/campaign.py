@@ -1135,19 +1135,28 @@ LOCAL_CLUSTER_CONFIG = {
 }
 
 
-def check_scheduler_address(address: str) -> None:
-    """Refuse an address distributed cannot parse (scheme, host and port), before anything
-    connects: :class:`CampaignError` with distributed's reason."""
+def check_scheduler_address(address: str, timeout: float = 5.0) -> None:
+    """Refuse an address distributed cannot parse (scheme, host and port), or one where
+    nothing accepts a connection within ``timeout`` seconds: :class:`CampaignError` with the
+    reason. distributed's client would retry for its 30 s time-out before saying so."""
     from distributed.comm import registry
     from distributed.comm.addressing import parse_address, parse_host_port
 
     try:
         scheme, location = parse_address(address)
         registry.get_backend(scheme)
-        if scheme in ("tcp", "tls", "ws", "wss"):
-            parse_host_port(location)
+        host_port = parse_host_port(location) if scheme in ("tcp", "tls", "ws", "wss") else None
     except ValueError as exc:
         raise CampaignError(f"scheduler {address}: {exc}") from None
+    if host_port is not None:
+        try:
+            socket.create_connection(host_port, timeout=timeout).close()
+        except OSError as exc:
+            reason = "no answer" if isinstance(exc, TimeoutError) else exc.strerror or str(exc)
+            raise CampaignError(
+                f"scheduler {address}: cannot connect ({reason}); is `dask scheduler` running "
+                "there?"
+            ) from None
 
 
 def _sees_folder(client: Any, cluster: Any) -> bool:
