@@ -789,3 +789,95 @@ def test_a_damaged_chunk_file_is_named(tmp_path, client):
     first, last = (int(x) for x in damaged.stem.removeprefix("runs-").split("-"))
     again = run_campaign(campaign, out, client=client, report=False)
     assert again.runs_done_now == last - first + 1 and again.dataset.sizes["run"] == 8
+
+
+def test_files_a_varied_value_names_are_absolute_and_in_the_fingerprint(tmp_path, monkeypatch):
+    # A choice of ship parameter files, named relative to the working directory: each run is
+    # given the file absolutely (a worker of a cluster of the user's own works elsewhere),
+    # and an edited file is another campaign (resuming would mix old and new runs).
+    import shutil
+
+    import eltrack
+
+    ships = tmp_path / "ships"
+    ships.mkdir()
+    shipped = Path(eltrack.__file__).parent / "plants" / "data" / "cybership2.toml"
+    for name in ("a.toml", "b.toml"):
+        shutil.copy(shipped, ships / name)
+    monkeypatch.chdir(tmp_path)
+    extra = '[[vary]]\nkey = "plant.parameters"\ndistribution = "choice"\n'
+    extra += 'values = ["ships/a.toml", "ships/b.toml"]\n'
+    spec = _spec(tmp_path, extra=extra)
+    campaign = load_campaign(spec)
+    drawn = {campaign.parameters(i)["plant.parameters"] for i in range(campaign.runs)}
+    assert drawn == {"ships/a.toml", "ships/b.toml"}  # runs.csv keeps what the spec says
+    given = {campaign.overrides(i)["plant.parameters"] for i in range(campaign.runs)}
+    assert given == {str(ships / "a.toml"), str(ships / "b.toml")}
+    before = campaign.fingerprint()["files"]
+    assert set(before) == {"plant.parameters = ships/a.toml", "plant.parameters = ships/b.toml"}
+    text = (ships / "b.toml").read_text()
+    (ships / "b.toml").write_text(text.replace("23.8", "60.0", 1))
+    after = load_campaign(spec).fingerprint()["files"]
+    assert after["plant.parameters = ships/a.toml"] == before["plant.parameters = ships/a.toml"]
+    assert after["plant.parameters = ships/b.toml"] != before["plant.parameters = ships/b.toml"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        # One entry, one spelling: [01] would be varied beside [1] and reported as used.
+        ('[[vary]]\nkey = "plant.initial_position[01]"\ndistribution = "uniform"\n'
+         "low = 0.0\nhigh = 1.0\n", "expected a dotted key"),
+        ('[[vary]]\nkey = "plant.damping_factor"\ndistribution = "uniform"\n'
+         "low = -1e308\nhigh = 1e308\n", "high - low must be a finite number"),
+        ('[[vary]]\nkey = "controller.sigma"\ndistribution = "choice"\n'
+         "values = [0.1, 0.2]\nweights = [1e308, 1e308]\n", "a positive sum"),
+        # A range reaching outside what the key accepts, found before anything runs.
+        ('[[vary]]\nkey = "controller.rbf.nodes"\ndistribution = "integer"\n'
+         "low = -5\nhigh = 10\n", r"value -5: .*greater than or equal to 1"),
+        ('[[vary]]\nkey = "controller.loop_guard"\ndistribution = "uniform"\n'
+         "low = 0.5\nhigh = 2.0\n", "less than 1"),
+    ],
+)  # fmt: skip
+def test_specs_refused_before_anything_runs(tmp_path, extra, message):
+    with pytest.raises(CampaignError, match=message):
+        load_campaign(_spec(tmp_path, extra=extra))
+
+
+def test_a_range_up_to_an_open_bound_is_accepted(tmp_path):
+    # loop_guard < 1: a uniform up to 1 never draws 1, so it is a valid range.
+    extra = '[[vary]]\nkey = "controller.loop_guard"\ndistribution = "uniform"\n'
+    extra += "low = 0.5\nhigh = 1.0\n"
+    campaign = load_campaign(_spec(tmp_path, extra=extra))
+    assert all(0.5 <= campaign.parameters(i)["controller.loop_guard"] < 1.0 for i in range(20))
+
+
+def test_unreadable_specs_and_manifests_and_large_run_indices(tmp_path):
+    from eltrack.campaign import _chunk_path, _finished_chunks, check_folder
+
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes(b'name = "caf\xe9"\n')
+    with pytest.raises(CampaignError, match=r"not UTF-8 text \(byte 0xe9"):
+        load_campaign(latin)
+    campaign = load_campaign(_spec(tmp_path))
+    for text in ("[]", '{"fingerprint": []}'):
+        folder = tmp_path / f"m{len(text)}"
+        folder.mkdir()
+        (folder / "campaign.json").write_text(text)
+        with pytest.raises(CampaignError, match="unreadable; not a campaign folder"):
+            check_folder(folder, campaign)
+    # Run indices past seven digits keep their chunk files findable.
+    path = _chunk_path(tmp_path / "big", 10_000_000, 10_000_009)
+    path.parent.mkdir(parents=True)
+    path.write_bytes(b"")
+    assert [(a, b) for a, b, _ in _finished_chunks(tmp_path / "big")] == [(10_000_000, 10_000_009)]
+
+
+def test_an_error_quoting_brackets_is_printed_whole(tmp_path):
+    spec = _spec(tmp_path)
+    spec.write_text(
+        spec.read_text().replace("[set]\n", '[set]\n"plant.initial_position[0]" = 5.0\n')
+    )
+    result = CliRunner().invoke(app, ["campaign", str(spec), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2
+    assert "an [index] is for a campaign's [[vary]] keys" in result.output, result.output

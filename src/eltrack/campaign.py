@@ -84,7 +84,8 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
-_KEY = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*(\[\d+\])?$")
+# An index without leading zeros: one entry has one spelling (`[1]`, not also `[01]`).
+_KEY = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*(\[(0|[1-9]\d*)\])?$")
 
 
 class _Parameter(_Model):
@@ -111,6 +112,9 @@ class Uniform(_Parameter):
     def _check(self) -> Uniform:
         if not self.low < self.high:
             raise ValueError(f"{self.key}: needs low < high")
+        with np.errstate(over="ignore"):
+            if not np.isfinite(self.high - self.low):
+                raise ValueError(f"{self.key}: high - low must be a finite number")
         return self
 
     def draw(self, rng: np.random.Generator) -> float:
@@ -173,7 +177,9 @@ class Choice(_Parameter):
     def _check(self) -> Choice:
         if self.weights is not None:
             w = np.asarray(self.weights, float)
-            if w.shape != (len(self.values),) or np.any(w < 0) or not w.sum() > 0:
+            with np.errstate(over="ignore"):
+                total = w.sum() if w.ndim == 1 else np.nan
+            if w.shape != (len(self.values),) or np.any(w < 0) or not 0 < total < np.inf:
                 raise ValueError(
                     f"{self.key}: weights need one non-negative entry per value and a positive sum"
                 )
@@ -353,6 +359,10 @@ class Campaign:
     label: str = "campaign"
     text: str = ""
     _base: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    # A choice or grid value that names a file (a ship parameter set, a URDF, a module), by
+    # (key, value): that file, absolute, for workers elsewhere on this machine and for the
+    # fingerprint.
+    _files: dict[tuple[str, str], Path] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def runs(self) -> int:
@@ -392,7 +402,11 @@ class Campaign:
 
     def overrides(self, index: int) -> dict[str, Any]:
         """Run ``index`` as dotted-key overrides of the base scenario."""
-        return _overrides(self._base, self.parameters(index))
+        values = {
+            key: str(self._files[key, value]) if (key, value) in self._files else value
+            for key, value in self.parameters(index).items()
+        }
+        return _overrides(self._base, values)
 
     def scenario_for(self, index: int) -> Scenario:
         """The scenario of run ``index``; :class:`ScenarioError` when its values are invalid."""
@@ -412,8 +426,15 @@ class Campaign:
             "scenario": self.scenario.to_toml(),
             # The content of the files the plant reads: an edited model is another campaign.
             "files": {
-                key: hashlib.sha256(path.read_bytes()).hexdigest()
-                for key, path in _local_files(self.scenario).items()
+                **{
+                    key: hashlib.sha256(path.read_bytes()).hexdigest()
+                    for key, path in _local_files(self.scenario).items()
+                },
+                # The files a varied value names, each by its key and value.
+                **{
+                    f"{key} = {value}": hashlib.sha256(path.read_bytes()).hexdigest()
+                    for (key, value), path in sorted(self._files.items())
+                },
             },
             "seed": self.spec.seed,
             "vary": [p.model_dump(mode="json") for p in self.spec.vary],
@@ -432,7 +453,11 @@ def _local_files(scenario: Scenario) -> dict[str, Path]:
     return out
 
 
-def _check_parameter(p: Any, i: int, base: dict[str, Any], scenario: Scenario, label: str):
+def _check_parameter(
+    p: Any, i: int, base: dict[str, Any], scenario: Scenario, label: str
+) -> dict[tuple[str, str], Path]:
+    """Check one varied parameter against the scenario; returns the files its values name
+    (see ``Campaign._files``)."""
     where = f"{label}: vary[{i}] ({p.key})"
     try:
         current = _lookup(base, p.key)
@@ -447,15 +472,32 @@ def _check_parameter(p: Any, i: int, base: dict[str, Any], scenario: Scenario, l
     if isinstance(current, (list, str)) and not isinstance(p, (Choice, Grid)):
         kind = "a list" if isinstance(current, list) else "text"
         raise CampaignError(f"{where}: is {kind}; use choice or grid (or index a list entry)")
+    files: dict[tuple[str, str], Path] = {}
+    # The values to build before anything runs: every value of a choice or a grid; the ends of
+    # a range (the largest float below an open upper end), so that a range reaching outside
+    # what the key accepts is refused rather than run as invalid runs. A normal has no ends.
     if isinstance(p, (Choice, Grid)):
+        values = list(p.values)
+    elif isinstance(p, Integer):
+        values = [p.low, p.high]
+    elif isinstance(p, (Uniform, LogUniform)):
+        values = [p.low, float(np.nextafter(p.high, p.low))]
+    else:
+        values = []
+    if values:
         # Built, not only validated: a ship parameter set that does not exist, say, is found
         # here rather than as a campaign of invalid runs.
-        for value in p.values:
+        for value in values:
             try:
-                scenario.with_overrides(_overrides(base, {p.key: value})).build()
+                sc = scenario.with_overrides(_overrides(base, {p.key: value}))
+                sc.build()
             except (ScenarioError, ValueError, FileNotFoundError) as exc:
                 msg = str(exc).split(": ", 1)[-1] if isinstance(exc, ScenarioError) else str(exc)
                 raise CampaignError(f"{where}: value {value!r}: {msg}") from None
+            path = _local_files(sc).get(p.key) if isinstance(value, str) else None
+            if path is not None:
+                files[p.key, value] = path
+    return files
 
 
 def load_campaign(
@@ -488,9 +530,15 @@ def load_campaign(
     if not path.is_file():
         raise CampaignError(f"{path}: file not found")
     label = str(path)
-    text = path.read_text()
     try:
-        data = tomllib.loads(text)
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise CampaignError(
+            f"{label}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position "
+            f"{exc.start}); TOML files are UTF-8"
+        ) from None
+    try:
+        data = tomllib.loads(text.removeprefix("\ufeff"))
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError(f"{label}: malformed TOML: {exc}") from None
     if runs is not None and runs < 1:
@@ -537,9 +585,10 @@ def _campaign(
     except ScenarioError as exc:
         raise CampaignError(f"{label}: scenario: {exc}") from None
     base = scenario.model_dump(mode="python")
+    files: dict[tuple[str, str], Path] = {}
     for i, p in enumerate(spec.vary):
-        _check_parameter(p, i, base, scenario, label)
-    return Campaign(spec=spec, scenario=scenario, label=label, text=text, _base=base)
+        files.update(_check_parameter(p, i, base, scenario, label))
+    return Campaign(spec=spec, scenario=scenario, label=label, text=text, _base=base, _files=files)
 
 
 # --- the work of one chunk (runs on a worker) -----------------------------------------------
@@ -760,7 +809,8 @@ def write_replay_figure(ds: xr.Dataset, folder: str, name: str) -> None:
 
 # --- the client side ------------------------------------------------------------------------
 
-_CHUNK_FILE = re.compile(r"^runs-(\d{7})-(\d{7})\.npz$")
+# Seven digits or more: zero-padded to seven, as _chunk_path writes them.
+_CHUNK_FILE = re.compile(r"^runs-(\d{7,})-(\d{7,})\.npz$")
 
 
 def _chunk_path(folder: Path, first: int, last: int) -> Path:
@@ -874,7 +924,9 @@ def check_folder(folder: str | Path, campaign: Campaign) -> bool:
     if manifest.is_file():
         try:
             stored = json.loads(manifest.read_text())["fingerprint"]
-        except (ValueError, KeyError):
+            if not isinstance(stored, dict):
+                raise TypeError
+        except (ValueError, KeyError, TypeError):
             raise CampaignError(f"{manifest}: unreadable; not a campaign folder?") from None
         for key in mine:
             if stored.get(key) != mine[key]:
@@ -899,6 +951,12 @@ def _difference(key: str, there: Any, here: Any) -> str:
         old, new = _flatten(tomllib.loads(there)), _flatten(tomllib.loads(here))
     elif key == "files" and isinstance(there, dict):
         old, new = there, here
+    elif key == "vary" and isinstance(there, list) and isinstance(here, list):
+        for i, (a, b) in enumerate(zip(there, here, strict=False)):
+            if a != b and isinstance(a, dict) and isinstance(b, dict):
+                fields = sorted(k for k in {*a, *b} if a.get(k) != b.get(k))
+                return f"vary[{i}] differs in {', '.join(fields)}: {a} there, {b} here"
+        return f"vary differs: {len(there)} parameters there, {len(here)} here"
     else:
         return f"{key} differs"
     keys = [k for k in sorted({*old, *new}) if old.get(k) != new.get(k)]

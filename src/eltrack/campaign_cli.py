@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -104,7 +105,8 @@ def run_campaign_command(
     """
 
     def fail(message: str) -> int:
-        err_console.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+        # Escaped: messages quote user input ("[index]", a path with brackets), not markup.
+        err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
         return EXIT_BAD_INPUT
 
     if workers is not None and scheduler is not None:
@@ -136,9 +138,9 @@ def run_campaign_command(
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     s = campaign.spec
     console.print(
-        f"[bold]{s.name}[/]: {campaign.runs} runs of {s.scenario}, "
+        f"[bold]{escape(s.name)}[/]: {campaign.runs} runs of {escape(s.scenario)}, "
         f"{len(s.vary)} varied parameter{'s' if len(s.vary) != 1 else ''}, seed {s.seed}"
-        + (f"; resuming {out}" if resuming else ""),
+        + (f"; resuming {escape(str(out))}" if resuming else ""),
         highlight=False,
     )
     start = time.perf_counter()
@@ -186,7 +188,7 @@ def run_campaign_command(
         raise
     except KeyboardInterrupt:
         done = _partial_runs_csv(out, campaign)
-        where = f" ({out}/runs.csv)" if done else ""
+        where = f" ({escape(str(out))}/runs.csv)" if done else ""
         err_console.print(
             f"[bold yellow]interrupted[/]: {done} of {campaign.runs} runs done{where}; "
             "run the same command again to resume",
@@ -214,18 +216,18 @@ def run_campaign_command(
     )
     if result.failed_chunks:
         for line in result.failed_chunks:
-            err_console.print(f"[bold red]chunk failed[/]: {line}", highlight=False)
+            err_console.print(f"[bold red]chunk failed[/]: {escape(line)}", highlight=False)
         done = _partial_runs_csv(out, campaign)
         err_console.print(
             f"{len(result.failed_chunks)} chunks failed, {done} of {campaign.runs} runs done "
-            f"({out}/runs.csv); run the same command again to retry",
+            f"({escape(str(out))}/runs.csv); run the same command again to retry",
             highlight=False,
         )
         return EXIT_INCOMPLETE
     if result.report:
         *first, last = result.report
         listed = f"{', '.join(first)} and {last}" if first else last
-        console.print(f"wrote {out}/{listed}", highlight=False)
+        console.print(f"wrote {escape(f'{out}/{listed}')}", highlight=False)
     return EXIT_OK
 
 

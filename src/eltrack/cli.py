@@ -147,7 +147,7 @@ def _execute(scenario: Scenario, out: Path) -> None:
     total = time.perf_counter() - start
     console.print(metrics_table(metrics, title=f"{scenario.name}: metrics"))
     console.print(
-        f"wrote {out}/results.nc, metrics.json and {_figures_written(drawn)}  "
+        f"wrote {escape(str(out))}/results.nc, metrics.json and {_figures_written(drawn)}  "
         f"(simulation {metrics['sim_wall_s']:.2f} s for {metrics['n_steps']} steps, "
         f"compile {ds.attrs['compile_s']:.1f} s, total {total:.1f} s)",
         highlight=False,
@@ -156,7 +156,7 @@ def _execute(scenario: Scenario, out: Path) -> None:
         where = f"at t = {ds.attrs['stop_time']:g} s of {ds.attrs['horizon']:g} s"
         raise _interrupted(where, "the files above hold the run up to there")
     if metrics["status"] != "ok":
-        err_console.print(f"[bold yellow]run {metrics['status']}[/]", highlight=False)
+        err_console.print(f"[bold yellow]run {escape(metrics['status'])}[/]", highlight=False)
         raise typer.Exit(EXIT_STOPPED)
 
 
@@ -308,7 +308,7 @@ def compare(
             written = result.write(folder)
     console.print(result.table())
     console.print(
-        f"wrote {folder}/comparison.csv, comparison.md, comparison.json and "
+        f"wrote {escape(str(folder))}/comparison.csv, comparison.md, comparison.json and "
         f"{_figures_written([p for p in written if p.suffix in ('.png', '.svg')])}",
         highlight=False,
     )
@@ -354,7 +354,9 @@ def sweep(
         with _writing(folder):
             result.write(folder)
     console.print(result.table())
-    console.print(f"wrote {folder}/sweep.csv, sweep.md and sweep figure", highlight=False)
+    console.print(
+        f"wrote {escape(str(folder))}/sweep.csv, sweep.md and sweep figure", highlight=False
+    )
     if stop is not None:
         raise _interrupted(str(stop), "the files above hold the values run so far")
 
