@@ -44,7 +44,7 @@ from .forkserver import start_forkserver
 from .interrupts import held_interrupts, interrupts_outside_finalizers
 from .metrics import METRIC_NAMES, compute_metrics, run_metrics
 from .result import make_dataset, status_text
-from .scenario import Scenario, ScenarioError, load_scenario
+from .scenario import Scenario, ScenarioError, load_scenario, parse_toml, read_text
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -531,16 +531,10 @@ def load_campaign(
         raise CampaignError(f"{path}: file not found")
     label = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise CampaignError(
-            f"{label}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position "
-            f"{exc.start}); TOML files are UTF-8"
-        ) from None
-    try:
-        data = tomllib.loads(text.removeprefix("\ufeff"))
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"{label}: malformed TOML: {exc}") from None
+        text = read_text(path, label)
+        data = parse_toml(text, label)
+    except ScenarioError as exc:
+        raise CampaignError(str(exc)) from None
     if runs is not None and runs < 1:
         raise CampaignError(f"--runs {runs}: needs at least one run")
     if "set" in data and not isinstance(data["set"], dict):

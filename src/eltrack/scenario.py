@@ -838,6 +838,27 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def read_text(path: Path, label: str) -> str:
+    """A TOML file's text: UTF-8, as TOML requires; :class:`ScenarioError` naming ``label``
+    and the first byte that is not."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            f"{label}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position "
+            f"{exc.start}); TOML files are UTF-8"
+        ) from None
+
+
+def parse_toml(text: str, label: str) -> dict[str, Any]:
+    """TOML text as a dict; :class:`ScenarioError` naming ``label`` when it is malformed."""
+    try:
+        # An editor's byte-order mark is not TOML, and carries nothing.
+        return tomllib.loads(text.removeprefix("\ufeff"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{label}: malformed TOML: {exc}") from None
+
+
 def builtin_scenarios() -> dict[str, str]:
     """Names of the shipped scenarios and their one-line descriptions."""
     out = {}
@@ -876,13 +897,7 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None) -
         if not path.is_file():
             raise ScenarioError(f"{path}: file not found")
         label = str(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except UnicodeDecodeError as exc:
-            raise ScenarioError(
-                f"{label}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position "
-                f"{exc.start}); TOML files are UTF-8"
-            ) from None
+        text = read_text(path, label)
         default_name = path.stem
     else:
         if not entry.is_file():
@@ -891,11 +906,7 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None) -
         text = entry.read_text()
         label = f"{source} (built-in)"
         default_name = source
-    try:
-        # An editor's byte-order mark is not TOML, and carries nothing.
-        data = tomllib.loads(text.removeprefix("\ufeff"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{label}: malformed TOML: {exc}") from None
+    data = parse_toml(text, label)
     # A file without a name is named for itself (its default output folder, its titles).
     data.setdefault("name", default_name)
     # A section without a kind is of its default's kind, as a section left out is.
