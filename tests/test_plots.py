@@ -53,3 +53,20 @@ def test_figures_a_result_cannot_have_are_not_left_from_an_earlier_run(short_run
     # Drawing some figures by name leaves the others alone (a campaign's figure tasks).
     save_paper_figures(short_run, tmp_path, ["fig5_C_hat"])
     assert {p.stem for p in tmp_path.glob("fig*")} == drawn | {"fig5_C_hat"}
+
+
+def test_figures_name_units_and_say_when_a_run_stopped(short_run, tmp_path):
+    from eltrack.plots import plot_positions, plot_velocities, save_paper_figures, stop_note
+
+    _, axes = plot_positions(short_run)
+    assert [ax.get_ylabel() for ax in axes] == ["x [m]", "y [m]", "psi [rad]"]
+    _, axes = plot_velocities(short_run)
+    assert [ax.get_ylabel() for ax in axes[:, 1]] == ["u [m/s]", "v [m/s]", "r [rad/s]"]
+    stopped = run_scenario(
+        load_scenario("paper_usv", {"simulation.horizon": 1.0, "controller.gamma_tau": 5e-3})
+    )
+    assert stop_note(short_run) is None
+    assert stop_note(stopped) == f"run {stopped.attrs['status']}"  # each figure's suptitle
+    assert save_paper_figures(stopped, tmp_path)
+    # A run with one sample (stopped at t = 0) has nothing to draw.
+    assert save_paper_figures(stopped.isel(time=[0]), tmp_path / "one") == []

@@ -32,6 +32,7 @@ __all__ = [
     "plot_tracking_error",
     "save_figure",
     "save_paper_figures",
+    "stop_note",
 ]
 
 
@@ -92,26 +93,40 @@ def plot_trajectory(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     ax.plot(x[0], y[0], "o", color="C3", label="start")
     ax.set_xlabel(labels[0])
     ax.set_ylabel(labels[1])
-    if ds.sizes["coord"] >= 2:
-        # Same units on both axes only for the first two coordinates.
+    if ds.sizes["coord"] >= 2 and units[0] == units[1]:
+        # Equal scales where the two axes share a unit (a ship's x-y plane, two joint angles).
         ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="best")
     ax.set_title("Trajectory tracking")
     return fig, np.array([ax])
 
 
-def _rows(ds: xr.Dataset, actual: str, desired: str | None, title: str, unit_suffix: str = ""):
+def _units(var: xr.DataArray, n: int) -> list[str]:
+    return [str(u) for u in var.attrs.get("units", [""] * n)]
+
+
+def _label(name: str, unit: str) -> str:
+    return f"{name} [{unit}]" if unit else name
+
+
+def _legend_outside(ax: Any, **kwargs: Any) -> None:
+    # Beside the axes, not on them: a legend inside covers some curve on some plant.
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kwargs)
+
+
+def _rows(ds: xr.Dataset, actual: str, desired: str | None, title: str, rate: bool = False):
     coords = [str(c) for c in ds.coord.values]
+    units = _units(ds[actual], len(coords))
     fig, axes = subplots(
         len(coords), 1, figsize=(7, 1.9 * len(coords) + 0.6), sharex=True, constrained_layout=True
     )
     axes = np.atleast_1d(axes)
-    for ax, c in zip(axes, coords, strict=False):
+    for ax, c, u in zip(axes, coords, units, strict=False):
         if desired is not None:
             ax.plot(ds.time, ds[desired].sel(coord=c), "--", color="0.3", label="reference")
         ax.plot(ds.time, ds[actual].sel(coord=c), color="C0", lw=1.0, label="actual")
-        ax.set_ylabel(f"{c}{unit_suffix}")
-    axes[0].legend(loc="upper right")
+        ax.set_ylabel(_label(f"d{c}/dt" if rate else c, u))
+    _legend_outside(axes[0])
     axes[0].set_title(title)
     axes[-1].set_xlabel("time [s]")
     return fig, axes
@@ -125,7 +140,7 @@ def plot_positions(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
 def plot_velocities(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     """Fig. 3: generalized velocities and the reference rate; the ship's body velocities too."""
     if "nu" not in ds:
-        return _rows(ds, "v", "p_d_dot", "Velocity responses", "'")
+        return _rows(ds, "v", "p_d_dot", "Velocity responses", rate=True)
     comps = [str(c) for c in ds.nu_component.values]
     coords = [str(c) for c in ds.coord.values]
     fig, axes = subplots(
@@ -142,18 +157,27 @@ def plot_velocities(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
         ],
         axis=1,
     )
+    v_units = _units(ds.v, len(coords))
+    nu_units = _units(ds.nu, len(comps))
     for i, c in enumerate(coords):
         ax = axes[i, 0]
         ax.plot(ds.time, ds.p_d_dot.sel(coord=c), "--", color="0.3", label="reference")
-        ax.plot(ds.time, ds.v.sel(coord=c), color="C0", lw=1.0, label="actual")
-        ax.set_ylabel(f"d{c}/dt")
+        ax.plot(ds.time, ds.v.sel(coord=c), color="C0", lw=1.0, label="actual (earth frame)")
+        ax.set_ylabel(_label(f"d{c}/dt", v_units[i]))
         ax = axes[i, 1]
         ax.plot(ds.time, nu_d[:, i], "--", color="0.3", label="reference")
-        ax.plot(ds.time, ds.nu.isel(nu_component=i), color="C1", lw=1.0, label="actual")
-        ax.set_ylabel(comps[i])
+        ax.plot(
+            ds.time, ds.nu.isel(nu_component=i), color="C1", lw=1.0, label="actual (body frame)"
+        )
+        ax.set_ylabel(_label(comps[i], nu_units[i]))
     axes[0, 0].set_title("Earth-frame velocity (controller coordinates)")
     axes[0, 1].set_title("Body-frame velocity")
-    axes[0, 0].legend(loc="upper right")
+    # One legend for both columns, their two colours: beside the right one.
+    handles = [*axes[0, 0].get_lines(), axes[0, 1].get_lines()[1]]
+    axes[0, 1].legend(
+        handles, [h.get_label() for h in handles], loc="upper left", bbox_to_anchor=(1.01, 1.0),
+        borderaxespad=0.0, fontsize=8,
+    )  # fmt: skip
     axes[-1, 0].set_xlabel("time [s]")
     axes[-1, 1].set_xlabel("time [s]")
     return fig, axes
@@ -185,8 +209,8 @@ def plot_C_hat(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
             for j in range(n):
                 ax.plot(ds.time, arr[:, i, j], lw=1.0, label=f"{label}[{i + 1},{j + 1}]")
         ax.set_ylabel(label)
-        if n <= 3:  # beyond 9 entries a legend hides the curves
-            ax.legend(ncol=n, fontsize=7, loc="upper right")
+        if n <= 3:  # beyond 9 entries a legend names nothing a reader can find
+            _legend_outside(ax, ncol=1, fontsize=7)
     axes[0].set_title("Adaptive parameters Ĉ1, Ĉ2")
     axes[-1].set_xlabel("time [s]")
     return fig, axes
@@ -218,14 +242,22 @@ def plot_tracking_error(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     """Fig. 8: |z1| and |z2| on a log scale, with the dead-zone width σ marked."""
     fig, ax = subplots(figsize=(7, 3.5), constrained_layout=True)
     floor = 1e-12
-    ax.semilogy(ds.time, np.maximum(np.linalg.norm(ds.z1.values, axis=1), floor), label="|z1|")
-    ax.semilogy(ds.time, np.maximum(np.linalg.norm(ds.z2.values, axis=1), floor), label="|z2|")
+    norms = [np.linalg.norm(ds[z].values, axis=1) for z in ("z1", "z2")]
+    for label, norm in zip(("|z1|", "|z2|"), norms, strict=True):
+        ax.semilogy(ds.time, np.maximum(norm, floor), label=label)
     sigma = _sigma(ds)
     if sigma is not None:
         ax.axhline(sigma, color="k", ls=":", label=f"σ = {sigma:g}")
+    # The scale of what the errors do: z1(0) = 0 on the reference would put the floor in
+    # and leave the errors a few decades at the top.
+    shown = np.concatenate(norms)
+    shown = shown[np.isfinite(shown) & (shown > floor)]
+    if shown.size:
+        top = max(float(shown.max()), sigma or 0.0)
+        ax.set_ylim(0.3 * float(shown.min()), 3.0 * top)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("error norm")
-    ax.legend(loc="upper right")
+    _legend_outside(ax)
     ax.set_title("Tracking errors")
     return fig, np.array([ax])
 
@@ -272,6 +304,12 @@ def thin(ds: xr.Dataset, max_points: int = 10_001) -> xr.Dataset:
     return ds.isel(time=index)
 
 
+def stop_note(ds: xr.Dataset) -> str | None:
+    """``"run stopped at t = ...: why"`` for a run that stopped early, else None."""
+    status = str(ds.attrs.get("status", "ok"))
+    return None if status == "ok" else f"run {status}"
+
+
 def save_paper_figures(
     ds: xr.Dataset, folder: str | Path, names: Sequence[str] | None = None
 ) -> list[Path]:
@@ -291,8 +329,13 @@ def save_paper_figures(
     for name, (fn, needs) in PAPER_FIGURES.items():
         if names is not None and name not in names:
             continue
-        if all(v in ds for v in needs) and ds.sizes.get("time", 0) > 0:
+        # Two samples at least: a run that stopped at t = 0 has a point, not a curve.
+        if all(v in ds for v in needs) and ds.sizes.get("time", 0) > 1:
             fig, _ = fn(ds)
+            note = stop_note(ds)
+            if note is not None:
+                # A run that stopped early is said on each of its figures, which end there.
+                fig.suptitle(note, color="C3", fontsize=9)
             written += save_figure(fig, folder, name)
         else:
             # A figure this result cannot have (a baseline has no Ĉ; a run stopped at t = 0

@@ -262,10 +262,12 @@ class Sweep:
                 ("bound_late_mean", "mean bound (27)", "v--"),
                 ("bound_late_max", "max bound (27)", "d--"),
             ]
-        for key, label, style in series:
+        # Colours fixed and never red: red marks a run that stopped (below).
+        colors = ("C0", "C1", "C2", "C4", "C5")
+        for (key, label, style), color in zip(series, colors, strict=False):
             y = np.array([np.nan if r.get(key) is None else float(r[key]) for r in rows])
             if np.any(np.isfinite(y) & (y > 0)):
-                ax.plot(x, np.where(y > 0, y, np.nan), style, ms=4, label=label)
+                ax.plot(x, np.where(y > 0, y, np.nan), style, ms=4, label=label, color=color)
         ax.set_yscale("log")
         if xs is not None and np.all(xs > 0) and xs.max() / xs.min() >= 10:
             ax.set_xscale("log")
