@@ -424,6 +424,7 @@ class Comparison:
                                  constrained_layout=True, squeeze=False)  # fmt: skip
         late = self.late_start()
         typical = np.zeros(len(acts))
+        peak = np.zeros(len(acts))
         for i, run in self._plotted():
             ds = run.dataset
             units = ds.tau_actuator.attrs.get("units", [""] * len(acts))
@@ -435,9 +436,17 @@ class Comparison:
                 axes[j, 0].set_ylabel(f"{act} [{units[j]}]")
                 if np.any(window) and np.any(np.isfinite(u[window])):
                     typical[j] = max(typical[j], float(np.nanmedian(np.abs(u[window]))))
+                if np.any(np.isfinite(u)):
+                    peak[j] = max(peak[j], float(np.nanmax(np.abs(u))))
         for j in range(len(acts)):
-            axes[j, 0].set_yscale("symlog", linthresh=max(typical[j], 1e-3))
-        axes[0, 0].set_title("actuator forces, whole run (symmetric log)")
+            # The linear band up to the decade above the steady forces: a threshold between
+            # decades put the ±0.1 ticks of a 0.66 N m band on top of the 0 tick.
+            # Within a decade of it the plain scale shows everything (and a symmetric log
+            # scale would have no decade to mark).
+            band = 10.0 ** np.ceil(np.log10(max(typical[j], 1e-3)))
+            if peak[j] > 10.0 * band:
+                axes[j, 0].set_yscale("symlog", linthresh=band)
+        axes[0, 0].set_title("actuator forces, whole run (symmetric log where they span decades)")
         axes[0, 1].set_title(f"steady-state window (t >= {late:g} s)")
         axes[-1, 0].set_xlabel("time [s]")
         axes[-1, 1].set_xlabel("time [s]")
