@@ -146,6 +146,7 @@ def test_without_psi_the_law_is_the_certainty_equivalent_part(plant, network, re
         ({"K2": [27.0, 0.0, 27.0]}, "K2"),
         ({"gamma_tau": 0.0}, "gamma_tau"),
         ({"C2_hat_init": np.zeros((3, 3))}, "singular"),
+        ({"C2_hat_init": 1e308 * np.eye(3)}, "too large for the law's float64 inverse"),
         ({"C2_hat_init": np.full((3, 3), np.nan)}, "C2_hat_init"),
         ({"Gamma_W": -7.0}, "Gamma_W"),
         ({"sigma": [0.1]}, "sigma must be a number"),

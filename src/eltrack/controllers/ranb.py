@@ -447,6 +447,17 @@ def ranb_controller(
             raise ValueError(f"{label}: must be finite")
     inv = np.empty(n * n)
     if invert(np.ascontiguousarray(C2_0).ravel(), n, inv, np.empty(n * n)) <= rcond_min:
+        try:
+            with np.errstate(all="ignore"):
+                conditioned = np.linalg.cond(C2_0, 1) < 1.0 / max(rcond_min, 1e-300)
+        except np.linalg.LinAlgError:
+            conditioned = False
+        if conditioned:
+            # Well conditioned, but the law's own inverse (cofactors for n = 3) overflowed.
+            raise ValueError(
+                "C2_hat_init: its entries are too large for the law's float64 inverse "
+                f"(largest |entry| {np.abs(C2_0).max():.3g})"
+            )
         raise ValueError("C2_hat_init is singular: the law (16) needs Ĉ2(0) invertible")
     W0 = np.asarray(W_hat_init, dtype=np.float64)
     W0 = np.full(q, float(W0)) if W0.ndim == 0 else W0.copy()
