@@ -70,3 +70,23 @@ def test_figures_name_units_and_say_when_a_run_stopped(short_run, tmp_path):
     assert save_paper_figures(stopped, tmp_path)
     # A run with one sample (stopped at t = 0) has nothing to draw.
     assert save_paper_figures(stopped.isel(time=[0]), tmp_path / "one") == []
+
+
+def test_fig5_draws_every_entry_up_to_three_coordinates_and_the_diagonal_beyond(short_run):
+    import xarray as xr
+
+    from eltrack.plots import plot_C_hat
+
+    _, axes = plot_C_hat(short_run)
+    assert [len(ax.get_lines()) for ax in axes] == [9, 9]
+    t = np.linspace(0.0, 1.0, 5)
+    four = xr.Dataset(
+        {name: (("time", "row", "col"), np.random.default_rng(0).normal(size=(5, 4, 4)))
+         for name in ("C1_hat", "C2_hat")},
+        coords={"time": t},
+    )  # fmt: skip
+    _, axes = plot_C_hat(four)
+    for ax, name in zip(axes, ("C1_hat", "C2_hat"), strict=True):
+        lines = ax.get_lines()
+        assert [line.get_label()[-5:] for line in lines] == [f"[{i},{i}]" for i in range(1, 5)]
+        np.testing.assert_array_equal(lines[2].get_ydata(), four[name].values[:, 2, 2])

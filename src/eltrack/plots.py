@@ -200,18 +200,20 @@ def plot_control(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
 
 
 def plot_C_hat(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
-    """Fig. 5: every entry of Ĉ1 and Ĉ2."""
+    """Fig. 5: every entry of Ĉ1 and Ĉ2 (their diagonals beyond three coordinates)."""
     fig, axes = subplots(2, 1, figsize=(7, 5.5), sharex=True, constrained_layout=True)
+    n = ds["C1_hat"].shape[1]
+    # Every entry up to 3 coordinates (the paper's ship); beyond, n² curves cannot be told
+    # apart, and the diagonal is drawn (the data files have every entry).
+    entries = [(i, j) for i in range(n) for j in range(n)] if n <= 3 else [(i, i) for i in range(n)]
     for ax, name, label in ((axes[0], "C1_hat", "Ĉ1"), (axes[1], "C2_hat", "Ĉ2")):
         arr = ds[name].values
-        n = arr.shape[1]
-        for i in range(n):
-            for j in range(n):
-                ax.plot(ds.time, arr[:, i, j], lw=1.0, label=f"{label}[{i + 1},{j + 1}]")
+        for i, j in entries:
+            ax.plot(ds.time, arr[:, i, j], lw=1.0, label=f"{label}[{i + 1},{j + 1}]")
         ax.set_ylabel(label)
-        if n <= 3:  # beyond 9 entries a legend names nothing a reader can find
-            _legend_outside(ax, ncol=1, fontsize=7)
-    axes[0].set_title("Adaptive parameters Ĉ1, Ĉ2")
+        _legend_outside(ax, ncol=1, fontsize=7)
+    what = "" if n <= 3 else ", diagonal entries"
+    axes[0].set_title(f"Adaptive parameters Ĉ1, Ĉ2{what}")
     axes[-1].set_xlabel("time [s]")
     return fig, axes
 
