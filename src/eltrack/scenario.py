@@ -34,7 +34,7 @@ from .controllers.ranb import ranb_controller
 from .controllers.sliding_mode import sliding_mode_controller
 from .nn.rbf import RBFNetwork
 from .plants.arm2 import arm2_plant
-from .plants.base import ModelUnavailableError, Plant
+from .plants.base import ModelUnavailableError, Plant, shipped_file
 from .plants.usv import usv_plant
 from .references import (
     Reference,
@@ -500,6 +500,14 @@ _SMC = matched_sliding_gains(6.0, 27.0)
 InputScale = Literal["nominal"] | float | list[float] | list[list[float]]
 
 
+def _input_scale(value: Any, plant: Plant, n: int) -> np.ndarray:
+    """A baseline's ``input_scale`` as its B, checked under the scenario's own key (the
+    builders' argument is named B)."""
+    return input_scale_matrix(
+        input_scale(value, plant.nominal_inverse_inertia, n), n, "input_scale"
+    )
+
+
 class PidControllerConfig(_Section):
     """PID on the generalized coordinates, optional feed-forward of p_d'' (controllers/pid.py)."""
 
@@ -520,10 +528,7 @@ class PidControllerConfig(_Section):
             Kp=np.asarray(self.Kp, float),
             Ki=np.asarray(self.Ki, float),
             Kd=np.asarray(self.Kd, float),
-            # Checked here under the scenario's own key (the builder's argument is B).
-            B=input_scale_matrix(
-                input_scale(self.input_scale, plant.nominal_inverse_inertia, n), n, "input_scale"
-            ),
+            B=_input_scale(self.input_scale, plant, n),
             feedforward=self.feedforward,
         )
 
@@ -574,10 +579,7 @@ class SlidingModeControllerConfig(_Section):
             switching=self.switching,
             Lambda=np.asarray(self.Lambda, float),
             K=np.asarray(self.K, float),
-            # Checked here under the scenario's own key (the builder's argument is B).
-            B=input_scale_matrix(
-                input_scale(self.input_scale, plant.nominal_inverse_inertia, n), n, "input_scale"
-            ),
+            B=_input_scale(self.input_scale, plant, n),
         )
 
 
@@ -887,11 +889,8 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None) -
     """
     path = Path(source)
     entry = resources.files("eltrack") / "scenarios" / f"{source}.toml"
-    # A bare built-in name is the built-in, whatever the working directory holds (a folder
-    # of that name is what `--out arm2` makes); a file of that name is read by its path,
-    # `./arm2`.
-    builtin = isinstance(source, str) and source == path.name and not path.suffix
-    if not (builtin and entry.is_file()) and (path.suffix == ".toml" or path.exists()):
+    # A bare built-in name is the built-in, whatever the working directory holds.
+    if shipped_file(source, entry) is None and (path.suffix == ".toml" or path.exists()):
         if path.is_dir():
             raise ScenarioError(f"{path}: is a folder, not a scenario file")
         if not path.is_file():

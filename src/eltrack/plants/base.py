@@ -41,6 +41,8 @@ __all__ = [
     "StateGroup",
     "check_factors",
     "load_parameter_data",
+    "real_array",
+    "shipped_file",
     "vector",
 ]
 
@@ -80,10 +82,7 @@ def load_parameter_data(source: str | Path, what: str) -> dict[str, Any]:
     """
     path = Path(source)
     ref = resources.files("eltrack.plants") / "data" / f"{source}.toml"
-    # A bare shipped name is the shipped set, whatever the working directory holds (as for
-    # scenario names: a folder `arm2` is what `--out arm2` makes); a file by its path.
-    shipped = isinstance(source, str) and source == path.name and not path.suffix
-    if not (shipped and ref.is_file()) and (path.suffix == ".toml" or path.exists()):
+    if shipped_file(source, ref) is None and (path.suffix == ".toml" or path.exists()):
         if not path.is_file():
             raise FileNotFoundError(f"{what} parameter file not found: {path}")
         try:
@@ -97,15 +96,32 @@ def load_parameter_data(source: str | Path, what: str) -> dict[str, Any]:
     return tomllib.loads(ref.read_text())
 
 
+def shipped_file(source: str | Path, entry: Any) -> Any:
+    """``entry`` (a shipped file, a ``Traversable``) when ``source`` is a bare name (no folder,
+    no suffix) and that file exists; else None, and ``source`` is a path.
+
+    A bare shipped name is the shipped file whatever the working directory holds (a folder
+    ``arm2`` is what ``--out arm2`` makes); a file of that name is read by its path, ``./arm2``.
+    Scenario names and plant parameter sets follow this rule.
+    """
+    bare = isinstance(source, str) and source == Path(source).name and not Path(source).suffix
+    return entry if bare and entry.is_file() else None
+
+
+def real_array(value: Any) -> np.ndarray:
+    """``value`` as float64; TypeError for complex values (numpy would drop the imaginary
+    part with only a warning) and for anything that is not numbers."""
+    raw = np.asarray(value)
+    if raw.dtype.kind not in "biuf":
+        raise TypeError(f"not real numbers (dtype {raw.dtype})")
+    return raw.astype(np.float64, copy=False)
+
+
 def vector(value: Any, size: int, label: str) -> np.ndarray:
     """``value`` as a contiguous float64 vector of ``size`` entries, or a ValueError naming
     ``label``: the compiled kernels index their arguments without bounds checks."""
     try:
-        raw = np.asarray(value)
-        # Complex values would lose their imaginary part with only a warning.
-        if raw.dtype.kind not in "biuf":
-            raise TypeError
-        arr = np.ascontiguousarray(raw, dtype=np.float64)
+        arr = np.ascontiguousarray(real_array(value))
     except (TypeError, ValueError):
         raise ValueError(f"{label}: expected {size} real numbers, got {value!r}") from None
     if arr.shape != (size,):

@@ -54,7 +54,7 @@ from numba.core.dispatcher import Dispatcher
 from numba.extending import intrinsic
 
 from ..specialize import cacheable, specialize
-from .base import Plant, StateGroup, check_factors
+from .base import Plant, StateGroup, check_factors, real_array
 
 __all__ = [
     "PythonModel",
@@ -480,18 +480,9 @@ class PythonModel:
         out[:] = factor * np.asarray(self.gravity(np.array(p)), dtype=np.float64)
 
 
-def _real(value: Any) -> np.ndarray:
-    """``value`` as float64; complex values raise (numpy would drop their imaginary part with
-    only a warning), as does anything that is not numbers."""
-    raw = np.asarray(value)
-    if raw.dtype.kind not in "biuf":
-        raise TypeError(f"not real numbers (dtype {raw.dtype})")
-    return raw.astype(np.float64, copy=False)
-
-
 def _checked(value: Any, shape: tuple[int, ...], plant: str, what: str, t: float) -> np.ndarray:
     try:
-        arr = _real(value)
+        arr = real_array(value)
     except (TypeError, ValueError):
         raise ValueError(
             f"plant {plant!r}: {what} returned {type(value).__name__} at t = {t:.6g} s, not an "
@@ -644,7 +635,7 @@ def check_el_terms(
         if value is None:
             raise ValueError(f"{label} {where} returned None (a function without a return?)")
         try:
-            arr = _real(value)
+            arr = real_array(value)
         except (TypeError, ValueError):
             raise ValueError(
                 f"{label} {where} is not an array of real numbers (got {type(value).__name__})"
