@@ -881,3 +881,13 @@ def test_an_error_quoting_brackets_is_printed_whole(tmp_path):
     result = CliRunner().invoke(app, ["campaign", str(spec), "--out", str(tmp_path / "o")])
     assert result.exit_code == 2
     assert "an [index] is for a campaign's [[vary]] keys" in result.output, result.output
+    # Named where it was written: the spec's [set] table, not the command's --set.
+    assert "scenario: [set] plant.initial_position[0]:" in " ".join(result.output.split())
+
+
+def test_a_malformed_set_key_of_the_command_is_named_as_such(tmp_path):
+    spec = _spec(tmp_path)
+    args = ["campaign", str(spec), "--out", str(tmp_path / "o"), "--set", "plant..x=1"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2
+    assert "--set plant..x: malformed key" in " ".join(result.output.split()), result.output

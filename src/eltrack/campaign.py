@@ -569,7 +569,10 @@ def _campaign(
         source = str(scenario_path)
     merged = {**spec.set_, **overrides}
     try:
-        scenario = load_scenario(source, merged)
+        # A malformed key is named where it was written: the spec's [set] or the command's --set.
+        scenario = load_scenario(
+            source, merged, labels={k: "[set]" for k in spec.set_ if k not in overrides}
+        )
         # A file named relative to this working directory is named absolutely for the
         # workers, which may run elsewhere on this machine (a cluster of the user's own).
         absolute = {k: str(p) for k, p in _local_files(scenario).items()}

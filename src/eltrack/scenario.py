@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import math
 import sys
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -810,10 +811,13 @@ def _restore_kinds(data: dict[str, Any], full: dict[str, Any]) -> None:
             _restore_kinds(value, full[key])
 
 
-def _apply_overrides(data: dict[str, Any], overrides: dict[str, Any], label: str = "--set") -> None:
+def _apply_overrides(
+    data: dict[str, Any], overrides: dict[str, Any], label: str | Mapping[str, str] = "--set"
+) -> None:
     # Kinds first: switching a section's kind resets it, so its other keys apply afterwards.
     for key in sorted(overrides, key=lambda k: not k.endswith(".kind")):
-        _set_dotted(data, key, overrides[key], label)
+        where = label if isinstance(label, str) else label.get(key, "--set")
+        _set_dotted(data, key, overrides[key], where)
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
@@ -872,7 +876,12 @@ def builtin_scenarios() -> dict[str, str]:
     return out
 
 
-def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None) -> Scenario:
+def load_scenario(
+    source: str | Path,
+    overrides: dict[str, Any] | None = None,
+    *,
+    labels: Mapping[str, str] | None = None,
+) -> Scenario:
     """Load a scenario from a TOML file or a built-in name, apply overrides, validate.
 
     Parameters
@@ -881,6 +890,9 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None) -
         A path to a TOML file, or the name of a built-in scenario (``eltrack scenarios``).
     overrides : dict, optional
         Dotted keys to values, e.g. ``{"controller.sigma": 0.1}``.
+    labels : mapping, optional
+        Where an override came from, by key, for the error of a malformed key (default
+        ``--set``; a campaign spec's ``[set]`` table names itself).
 
     Raises
     ------
@@ -913,5 +925,5 @@ def load_scenario(source: str | Path, overrides: dict[str, Any] | None = None) -
         kind = _default_kind(section) if isinstance(table, dict) else None
         if kind is not None:
             table.setdefault("kind", kind)
-    _apply_overrides(data, overrides or {})
+    _apply_overrides(data, overrides or {}, labels or "--set")
     return _validate(data, label)
