@@ -162,7 +162,9 @@ def test_a_controller_the_plant_has_no_model_for_is_a_row(tmp_path, monkeypatch)
 )
 def test_a_wrong_baseline_value_is_bad_input_before_any_run(override, controller, message):
     sc = load_scenario("paper_usv", {**SHORT, **override})
-    with pytest.raises(ScenarioError, match=rf"^{controller}: controller\.{message}"):
+    # Named where it is written: the baseline's table, not the [controller] it runs as.
+    table = next(iter(override)).rsplit(".", 1)[0]
+    with pytest.raises(ScenarioError, match=rf"^{controller}: {table}\.{message}"):
         compare(sc, ["ranb", controller], progress=lambda *a: pytest.fail("a run started"))
 
 
@@ -182,7 +184,7 @@ def test_cli_compare(tmp_path):
     bad = runner.invoke(app, args)
     assert bad.exit_code == 2, _text(bad)
     assert (
-        _text(bad).startswith("error: pid: controller.input_scale:")
+        _text(bad).startswith("error: pid: baselines.pid.input_scale:")
         and not (tmp_path / "b").exists()
     )
 
@@ -296,6 +298,13 @@ def test_unstated_baseline_gains_follow_the_rule_for_the_scenarios_own_gains(tmp
     assert again == filled
     # The paper's file states every gain: nothing is filled in.
     assert not any(matched_baselines(load_scenario("paper_usv"))[1].values())
+    # The scenario as results.nc stores it (to_toml) keeps the distinction too: reloaded, it
+    # compares with the same gains, not with the defaults written out.
+    copy = tmp_path / "stored.toml"
+    copy.write_text(sc.to_toml())
+    reloaded = load_scenario(copy)
+    assert reloaded == sc
+    assert matched_baselines(reloaded) == (baselines, filled)
 
 
 def test_with_overrides_keeps_the_kind_of_a_programmatic_section():

@@ -127,6 +127,14 @@ CONTROLLERS: dict[str, tuple[str, Maker]] = {
 """Every controller ``compare`` knows: name -> (description, maker of its config from the
 scenario and its baseline tables)."""
 
+_BASELINE_TABLES = {
+    "pid": "pid",
+    "computed_torque": "computed_torque",
+    "sliding_mode_sat": "sliding_mode",
+    "sliding_mode_sign": "sliding_mode",
+}
+"""The ``[baselines.*]`` table each baseline's gains come from."""
+
 _RULES = (
     ("pid", matched_pid_gains, ("Kp", "Ki", "Kd")),
     ("computed_torque", matched_pd_gains, ("Kp", "Kd")),
@@ -271,7 +279,13 @@ def comparison_scenarios(
             scenarios[name] = exc
             continue
         except ScenarioError as exc:
-            raise ScenarioError(f"{name}: {exc}") from None
+            msg = str(exc)
+            table = _BASELINE_TABLES.get(name)
+            if table is not None and msg.startswith("controller."):
+                # The value came from the scenario's [baselines.<table>] (or the rule): named
+                # where the user would change it.
+                msg = f"baselines.{table}.{msg.removeprefix('controller.')}"
+            raise ScenarioError(f"{name}: {msg}") from None
         scenarios[name] = sc
     return baselines, filled, scenarios
 

@@ -635,8 +635,19 @@ class Scenario(_Section):
         return v
 
     def to_toml(self) -> str:
-        """The scenario as TOML text, every value explicit (it reloads to an equal scenario)."""
-        return tomli_w.dumps(self.model_dump(mode="python"))
+        """The scenario as TOML text, every value explicit but the baselines' gains it did not
+        state (it reloads to an equal scenario, which ``eltrack compare`` treats alike)."""
+        data = self.model_dump(mode="python")
+        # A baseline gain left unstated is set by the rule of docs/baselines.md from this
+        # scenario's own K1 and K2 (and the plant, for the switching gain); written out, the
+        # defaults (the ship's gains) would become stated ones and replace the rule's.
+        stated = self.baselines.model_dump(mode="python", exclude_unset=True)
+        stated = {name: table for name, table in stated.items() if table}
+        if stated:
+            data["baselines"] = stated
+        else:
+            del data["baselines"]
+        return tomli_w.dumps(data)
 
     def build(self) -> tuple[Plant, Reference, Controller]:
         """Build plant, reference and controller; errors name the section at fault."""
