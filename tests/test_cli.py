@@ -103,6 +103,24 @@ def test_run_with_overrides_and_scenarios_listing(tmp_path):
     assert "sigma = 0.2" in load_dataset(out / "results.nc").attrs["scenario"]
 
 
+def test_a_run_with_overrides_does_not_replace_the_scenarios_own_folder(tmp_path, monkeypatch):
+    from eltrack.cli import _default_folder
+
+    monkeypatch.chdir(tmp_path)
+    args = ["run", "paper_usv", "--set", "simulation.horizon=0.5", "--set", "simulation.dt=0.01"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, _text(result)
+    # Not out/paper_usv, where `reproduce` writes the paper's run.
+    assert [p.name for p in (tmp_path / "out").iterdir()] == ["paper_usv_horizon=0.5_dt=0.01"]
+    assert _default_folder(Path("out"), "a", {}) == Path("out/a")
+    assert _default_folder(Path("o"), "a", {"name": "a", "x.K1": [6, 6.5], "b": "c d/e"}) == Path(
+        "o/a_K1=6,6.5_b=c-d-e"
+    )
+    many = {f"k{i}": 1.0 for i in range(40)}
+    long = _default_folder(Path("o"), "a", many)
+    assert len(long.name) == 89 and long != _default_folder(Path("o"), "a", {**many, "k39": 2.0})
+
+
 def test_stopped_run_keeps_its_files_and_exits_1(tmp_path):
     out = tmp_path / "stopped"
     result = runner.invoke(

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import gc
+import hashlib
+import json
+import re
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
@@ -60,6 +63,34 @@ def _fail(message: str) -> typer.Exit:
     # Escaped: messages quote user input and library text, where "[j]" is not rich markup.
     err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     return typer.Exit(EXIT_BAD_INPUT)
+
+
+def _default_folder(parent: Path, name: str, overrides: dict[str, Any]) -> Path:
+    """``parent/name``, or, with ``--set`` values, a folder that names them.
+
+    A run with overrides is another run: in the scenario's own folder it would replace what
+    ``reproduce`` (or the same command without them) wrote there. The folder is
+    ``name_<key>=<value>...`` by each key's last part (``paper_usv_sigma=0.1``); a name longer
+    than 100 characters ends in a hash of the overrides instead.
+    """
+    shown = {k: v for k, v in overrides.items() if k != "name"}
+    if not shown:
+        return parent / name
+    parts = [f"{key.rsplit('.', 1)[-1]}={_plain(value)}" for key, value in shown.items()]
+    folder = "_".join([name, *parts])
+    if len(folder) > 100:
+        digest = hashlib.sha1(json.dumps(shown, sort_keys=True, default=str).encode()).hexdigest()
+        folder = f"{folder[:80]}_{digest[:8]}"
+    return parent / folder
+
+
+def _plain(value: Any) -> str:
+    if isinstance(value, list):
+        return ",".join(_plain(v) for v in value)
+    if isinstance(value, bool):
+        return str(value).lower()
+    # Characters a folder name carries on every system; anything else becomes "-".
+    return re.sub(r"[^\w.+-]", "-", f"{value:g}" if isinstance(value, float) else str(value))
 
 
 def _figures_written(paths: list[Path]) -> str:
@@ -177,17 +208,21 @@ def reproduce(
 @app.command()
 def run(
     scenario: ScenarioArgument,
-    out: Annotated[Path | None, typer.Option(help="Output folder (default out/<name>).")] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Output folder (default out/<name>, with --set values in its name)."),
+    ] = None,
     set_: SetOption = None,
 ) -> None:
     """Run a scenario and write results.nc, metrics.json and figures."""
     from .scenario import ScenarioError, load_scenario, parse_overrides
 
     try:
-        sc = load_scenario(scenario, parse_overrides(set_ or []))
+        overrides = parse_overrides(set_ or [])
+        sc = load_scenario(scenario, overrides)
     except ScenarioError as exc:
         raise _fail(str(exc)) from None
-    _execute(sc, out or Path("out") / sc.name)
+    _execute(sc, out or _default_folder(Path("out"), sc.name, overrides))
 
 
 @app.command()
@@ -276,7 +311,8 @@ def compare(
         typer.Option(help="Comma-separated controller names (default: every controller)."),
     ] = None,
     out: Annotated[
-        Path | None, typer.Option(help="Output folder (default out/compare/<name>).")
+        Path | None,
+        typer.Option(help="Output folder (default out/compare/<name>, with --set values)."),
     ] = None,
     set_: SetOption = None,
 ) -> None:
@@ -289,12 +325,13 @@ def compare(
     _imported()
 
     try:
-        sc = load_scenario(scenario, parse_overrides(set_ or []))
+        overrides = parse_overrides(set_ or [])
+        sc = load_scenario(scenario, overrides)
         names = parse_controller_names(controllers)
         comparison_scenarios(sc, names)
     except (ScenarioError, ValueError, FileNotFoundError) as exc:
         raise _fail(str(exc)) from None
-    folder = out or Path("out") / "compare" / sc.name
+    folder = out or _default_folder(Path("out") / "compare", sc.name, overrides)
     _writable_folder(folder)
     with _runs_progress() as progress:
         task = progress.add_task("compiling", total=1.0)
@@ -322,7 +359,8 @@ def sweep(
     param: Annotated[str, typer.Option(help="Dotted scenario key, e.g. controller.sigma.")],
     values: Annotated[str, typer.Option(help="Comma-separated values, e.g. 0.05,0.1,0.35.")],
     out: Annotated[
-        Path | None, typer.Option(help="Output folder (default out/sweep/<name>_<param>).")
+        Path | None,
+        typer.Option(help="Output folder (default out/sweep/<name>_<param>, with --set values)."),
     ] = None,
     set_: SetOption = None,
 ) -> None:
@@ -335,13 +373,14 @@ def sweep(
     _imported()
 
     try:
-        sc = load_scenario(scenario, parse_overrides(set_ or []))
+        overrides = parse_overrides(set_ or [])
+        sc = load_scenario(scenario, overrides)
         parsed = parse_values(values)
         for value in parsed:
             sc.with_overrides({param: value}, label="--param").build()
     except (ScenarioError, ValueError, FileNotFoundError) as exc:
         raise _fail(str(exc)) from None
-    folder = out or Path("out") / "sweep" / f"{sc.name}_{param}"
+    folder = out or _default_folder(Path("out") / "sweep", f"{sc.name}_{param}", overrides)
     _writable_folder(folder)
     with _runs_progress() as progress:
         task = progress.add_task("compiling", total=1.0)
