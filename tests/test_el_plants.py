@@ -273,7 +273,11 @@ def test_a_model_that_raises_keeps_the_run_before_it():
     calls.update(n=0, limit=int(0.6 * calls["n"]))
     cut = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
     assert cut.attrs["status_code"] == MODEL_RAISED
-    assert "a model raised: RuntimeError: gravity table ends" in cut.attrs["status"]
+    assert "RuntimeError: gravity table ends" in cut.attrs["status"]
+    # When: the stretch in which it raised, from the last sample kept to the stretch's end.
+    stop = cut.attrs["stop_time"]
+    stretch = f"between t = {stop:.10g} s and {stop + 2.0 / 50:.10g} s (the run is kept up to"
+    assert f"stopped at t = {stop:.10g} s: a model raised {stretch}" in cut.attrs["status"]
     # Kept: every sample before the stretch of steps in which it raised (a fiftieth of the
     # run), the last step before it included (a stop keeps its last moment), bit for bit.
     assert 1.0 < cut.attrs["stop_time"] < 1.3 and cut.time.values[-1] == cut.attrs["stop_time"]

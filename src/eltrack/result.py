@@ -43,7 +43,9 @@ def status_text(code: int, stop_time: float, fault_value: float, error: str = ""
     if code == INTERRUPTED:
         return f"{when}: {what}"
     if error:
-        return f"{when}: {what}: {error}"
+        # A model's raise says where in the run it came: "a model raised between t = ...".
+        sep = " " if error.startswith("between t = ") else ": "
+        return f"{when}: {what}{sep}{error}"
     return f"{when}: {what} (value {fault_value:.6g})"
 
 

@@ -178,7 +178,13 @@ def run_loop(
                 wall += _time.perf_counter() - start
                 y[:], acc[:] = y_start, acc_start
                 rec_y[spare], rec_aux[spare] = kept
-                status, error = MODEL_RAISED, f"{type(exc).__name__}: {exc}"
+                # The status says when: the raise came in the stretch, not at the last sample
+                # kept (the model's state at the raise is not known).
+                status = MODEL_RAISED
+                error = (
+                    f"between t = {max(k - 1, 0) * dt:.10g} s and {(k_stop - 1) * dt:.10g} s "
+                    f"(the run is kept up to the first): {type(exc).__name__}: {exc}"
+                )
                 break
             wall += _time.perf_counter() - start
             k = k_next
