@@ -140,6 +140,12 @@ def test_stopped_run_keeps_its_files_and_exits_1(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"].startswith("stopped at t = ") and "loop gain" in metrics["status"]
     assert (out / "results.nc").exists() and (out / "fig1_trajectory.png").exists()
+    # Mid-run: the step after the last sample kept is named, with no word on the step size.
+    last = load_dataset(out / "results.nc").time.values[-1]
+    assert 0.0 < last < 2.0
+    assert metrics["status"].endswith(
+        f"in the RK4 step to t = {round(last / 1e-3 + 1) * 1e-3:.10g} s"
+    )
 
 
 def test_a_write_that_fails_ends_with_one_line_and_exit_1(tmp_path, monkeypatch):

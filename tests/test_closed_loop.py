@@ -247,6 +247,21 @@ def test_divergence_stops_with_a_reason(plant, reference, controller):
     assert ds.attrs["stop_time"] < 50.0
     assert ds.attrs["status"].startswith("stopped at t = ")
     assert np.all(np.isfinite(ds.eta.values))
+    # Where: in the step after the last valid sample, which the run keeps.
+    stop = ds.attrs["stop_time"]
+    assert ds.time.values[-1] == stop
+    assert ds.attrs["status"].endswith(f"(to t = {stop + 0.25:.10g} s); the initial state passes")
+
+
+def test_a_stop_in_the_first_step_says_the_initial_state_passes():
+    # dt = 0.1 s: the law passes at the initial state, but not at the first step's stages.
+    sc = load_scenario("paper_usv", {"simulation.dt": 0.1, "simulation.horizon": 1.0})
+    ds = simulate(*sc.build(), dt=0.1, horizon=1.0)
+    assert ds.attrs["stop_time"] == 0.0 and ds.sizes["time"] == 1
+    assert ds.attrs["status"].endswith(
+        "in the first RK4 step (to t = 0.1 s); the initial state passes"
+    )
+    assert simulate(*sc.build(), dt=0.05, horizon=1.0).attrs["status"] == "ok"
 
 
 def test_a_control_that_is_not_finite_is_reported_with_its_value():
@@ -256,7 +271,9 @@ def test_a_control_that_is_not_finite_is_reported_with_its_value():
     assert ds.attrs["status_code"] == NONFINITE_CONTROL
     assert ds.attrs["stop_time"] == 0.0
     assert not np.isfinite(ds.attrs["fault_value"])
-    assert ds.attrs["status"].endswith(f"(value {ds.attrs['fault_value']})")
+    # At t = 0 itself: nothing was kept, and the status says so.
+    assert ds.sizes["time"] == 0
+    assert ds.attrs["status"].endswith(f"(value {ds.attrs['fault_value']}) at the initial state")
 
 
 def test_monitor_layout_is_stable():

@@ -717,7 +717,9 @@ def run_chunk(task: ChunkTask) -> xr.Dataset:
             stop_time[j] = res.stop_time
             late_start[j] = res.late_start
             n_steps[j] = max(res.k_done - 1, 0)
-            status[j] = status_text(res.status, res.stop_time, res.fault_value)
+            status[j] = status_text(
+                res.status, res.stop_time, res.fault_value, k_done=res.k_done, dt=res.dt
+            )
             metrics[j] = run_metrics(res)
             if task.series_every:
                 loop = build_closed_loop(*comps)

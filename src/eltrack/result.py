@@ -20,7 +20,17 @@ from typing import TYPE_CHECKING
 import xarray as xr
 
 from .atomic import atomic_path
-from .controllers.base import INTERRUPTED, MONITORS, OK, STATUS_MESSAGES, Controller
+from .controllers.base import (
+    INTERRUPTED,
+    LOOP_GAIN,
+    MONITORS,
+    NONFINITE_CONTROL,
+    NONFINITE_STATE,
+    OK,
+    SINGULAR_C2,
+    STATUS_MESSAGES,
+    Controller,
+)
 from .plants.base import Plant
 from .references import Reference
 
@@ -31,9 +41,21 @@ if TYPE_CHECKING:
 __all__ = ["make_dataset", "save_dataset", "load_dataset", "status_text"]
 
 
-def status_text(code: int, stop_time: float, fault_value: float, error: str = "") -> str:
+def status_text(
+    code: int,
+    stop_time: float,
+    fault_value: float,
+    error: str = "",
+    k_done: int | None = None,
+    dt: float | None = None,
+) -> str:
     """Human-readable status: ``"ok"`` or what stopped the run, when, and the offending value
-    (or, for a model that raised, its exception)."""
+    (or, for a model that raised, its exception).
+
+    With ``k_done`` (the valid samples) and ``dt``, a stop in the compiled loop also names
+    where it arose: at the initial state, or in the RK4 step after the last valid sample
+    (one of its stages, or its end).
+    """
     if code == OK:
         return "ok"
     what = STATUS_MESSAGES.get(code, f"status {code}")
@@ -46,7 +68,21 @@ def status_text(code: int, stop_time: float, fault_value: float, error: str = ""
         # A model's raise says where in the run it came: "a model raised between t = ...".
         sep = " " if error.startswith("between t = ") else ": "
         return f"{when}: {what}{sep}{error}"
-    return f"{when}: {what} (value {fault_value:.6g})"
+    text = f"{when}: {what} (value {fault_value:.6g})"
+    if k_done is None or dt is None or code not in STOPS_IN_THE_LOOP:
+        return text
+    if k_done == 0:
+        return f"{text} at the initial state"
+    if k_done == 1:
+        # Facts, not a guess: a step too large for the plant shows here, and so does a law
+        # whose first forces and rates drive it out of its set within a step (the offset start
+        # at any dt); the step's size is in the text for the reader to weigh.
+        return f"{text} in the first RK4 step (to t = {dt:.10g} s); the initial state passes"
+    return f"{text} in the RK4 step to t = {k_done * dt:.10g} s"
+
+
+STOPS_IN_THE_LOOP = (SINGULAR_C2, LOOP_GAIN, NONFINITE_STATE, NONFINITE_CONTROL)
+"""The status codes the compiled loop sets: each arises at a sample or in an RK4 step."""
 
 
 def make_dataset(
@@ -159,7 +195,9 @@ def make_dataset(
             )
     stop_time = (raw.k_done - 1) * raw.dt if raw.status != OK else raw.n_steps * raw.dt
     attrs = {
-        "status": status_text(raw.status, max(stop_time, 0.0), raw.fault_value, raw.error),
+        "status": status_text(
+            raw.status, max(stop_time, 0.0), raw.fault_value, raw.error, raw.k_done, raw.dt
+        ),
         "status_code": raw.status,
         "stop_time": float(max(stop_time, 0.0)),
         "fault_value": float(raw.fault_value),
