@@ -69,13 +69,17 @@ def test_reproduce_writes_every_file(tmp_path):
         assert var in ds, var
     assert ds.time.values[-1] == pytest.approx(100.0)
     assert "[controller]" in ds.attrs["scenario"]
-    assert ds.tau_actuator.attrs["units"][0] == "N"
-    # Units as stored in results.nc: the ship's x, y (m) and heading (rad).
-    assert list(ds.z1.attrs["units"]) == ["m", "m", "rad"]
-    assert list(ds.z2.attrs["units"]) == list(ds.p_d_dot.attrs["units"]) == ["m/s", "m/s", "rad/s"]
-    assert list(ds.p_d_ddot.attrs["units"]) == ["m/s^2", "m/s^2", "rad/s^2"]
-    assert list(ds.tau.attrs["units"]) == ["N", "N", "N m"]
+    # Units as stored in results.nc: the ship's x, y (m) and heading (rad), one string for
+    # CF readers and plot labels, and the list per component.
+    assert ds.z1.attrs["units"] == "m, m, rad"
+    assert list(ds.z1.attrs["component_units"]) == ["m", "m", "rad"]
+    assert list(ds.z2.attrs["component_units"]) == ["m/s", "m/s", "rad/s"]
+    assert list(ds.p_d_dot.attrs["component_units"]) == ["m/s", "m/s", "rad/s"]
+    assert list(ds.p_d_ddot.attrs["component_units"]) == ["m/s^2", "m/s^2", "rad/s^2"]
+    assert list(ds.tau_actuator.attrs["component_units"]) == ["N", "N", "N m"]
+    assert ds.tau.attrs["units"] == "N, N, N m"
     assert ds.loop_gain.attrs["units"] == "1" and "units" not in ds.C2_hat.attrs
+    assert all(isinstance(ds[v].attrs.get("units", ""), str) for v in ds.variables)
     assert not list(out.glob(".*tmp")), "temporary files left behind"
     assert "rms_z1" in result.output
 

@@ -90,3 +90,26 @@ def test_fig5_draws_every_entry_up_to_three_coordinates_and_the_diagonal_beyond(
         lines = ax.get_lines()
         assert [line.get_label()[-5:] for line in lines] == [f"[{i},{i}]" for i in range(1, 5)]
         np.testing.assert_array_equal(lines[2].get_ydata(), four[name].values[:, 2, 2])
+
+
+def test_units_are_one_string_with_the_components_listed_beside(short_run, tmp_path):
+    from eltrack import load_dataset, save_dataset
+    from eltrack.result import component_units
+
+    ds = short_run
+    # xarray's own label reads `units` as one string: "[m, m, rad]", not a list's repr.
+    line = ds.z1.plot.line(x="time")[0]
+    assert " ".join(line.axes.get_ylabel().split()).endswith("[m, m, rad]")  # xarray wraps it
+    line.axes.figure.clf()
+    assert component_units(ds.z1, 3) == ["m", "m", "rad"]
+    # A unit shared by every component is stated once; the list is kept beside it.
+    arm = run_scenario(load_scenario("arm2", {"simulation.horizon": 0.1}))
+    assert arm.p.attrs["units"] == "rad" and component_units(arm.p, 2) == ["rad", "rad"]
+    # Through the file, and for a file of an earlier eltrack, whose list was under `units`.
+    save_dataset(ds, tmp_path / "r.nc")
+    again = load_dataset(tmp_path / "r.nc")
+    assert component_units(again.tau_actuator, 3) == ["N", "N", "N m"]
+    old = ds.z1.copy()
+    old.attrs = {"units": ["m", "m", "rad"]}
+    assert component_units(old, 3) == ["m", "m", "rad"]
+    assert component_units(ds.z1, 2) == ["", ""]  # a list that does not fit: no units

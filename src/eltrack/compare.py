@@ -48,6 +48,7 @@ from .metrics import METRIC_NAMES, compute_metrics, write_json
 from .plants.base import Plant
 from .plots import save_figure, subplots
 from .references import Reference
+from .result import component_units
 from .scenario import (
     BaselinesConfig,
     NotApplicableError,
@@ -441,7 +442,7 @@ class Comparison:
         peak = np.zeros(len(acts))
         for i, run in self._plotted():
             ds = run.dataset
-            units = ds.tau_actuator.attrs.get("units", [""] * len(acts))
+            units = component_units(ds.tau_actuator, len(acts))
             window = ds.time.values >= late
             for j, act in enumerate(acts):
                 u = ds.tau_actuator.sel(actuator=act).values

@@ -14,6 +14,7 @@ import numpy as np
 import xarray as xr
 
 from .atomic import atomic_path
+from .result import component_units
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -77,7 +78,7 @@ def plot_trajectory(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     """
     fig, ax = subplots(figsize=(5.5, 5.0), constrained_layout=True)
     c0 = str(ds.coord.values[0])
-    units = list(ds.p.attrs.get("units", [""] * ds.sizes["coord"]))
+    units = component_units(ds.p, ds.sizes["coord"])
     if ds.sizes["coord"] >= 2:
         c1 = str(ds.coord.values[1])
         x, y = ds.p.sel(coord=c0), ds.p.sel(coord=c1)
@@ -86,7 +87,7 @@ def plot_trajectory(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     else:
         x, y = ds.p.sel(coord=c0), ds.v.sel(coord=c0)
         xd, yd = ds.p_d.sel(coord=c0), ds.p_d_dot.sel(coord=c0)
-        rate = list(ds.v.attrs.get("units", [""]))[0]
+        rate = component_units(ds.v, 1)[0]
         labels = (f"{c0} [{units[0]}]", f"d{c0}/dt [{rate}]")
     ax.plot(xd, yd, "--", color="0.3", lw=1.5, label="reference")
     ax.plot(x, y, color="C0", lw=1.2, label="actual")
@@ -101,10 +102,6 @@ def plot_trajectory(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     return fig, np.array([ax])
 
 
-def _units(var: xr.DataArray, n: int) -> list[str]:
-    return [str(u) for u in var.attrs.get("units", [""] * n)]
-
-
 def _label(name: str, unit: str) -> str:
     return f"{name} [{unit}]" if unit else name
 
@@ -116,7 +113,7 @@ def _legend_outside(ax: Any, **kwargs: Any) -> None:
 
 def _rows(ds: xr.Dataset, actual: str, desired: str | None, title: str, rate: bool = False):
     coords = [str(c) for c in ds.coord.values]
-    units = _units(ds[actual], len(coords))
+    units = component_units(ds[actual], len(coords))
     fig, axes = subplots(
         len(coords), 1, figsize=(7, 1.9 * len(coords) + 0.6), sharex=True, constrained_layout=True
     )
@@ -157,8 +154,8 @@ def plot_velocities(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
         ],
         axis=1,
     )
-    v_units = _units(ds.v, len(coords))
-    nu_units = _units(ds.nu, len(comps))
+    v_units = component_units(ds.v, len(coords))
+    nu_units = component_units(ds.nu, len(comps))
     for i, c in enumerate(coords):
         ax = axes[i, 0]
         ax.plot(ds.time, ds.p_d_dot.sel(coord=c), "--", color="0.3", label="reference")
@@ -186,7 +183,7 @@ def plot_velocities(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
 def plot_control(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     """Fig. 4: the applied actuator forces (body frame for a ship)."""
     names = [str(a) for a in ds.actuator.values]
-    units = ds.tau_actuator.attrs.get("units", [""] * len(names))
+    units = component_units(ds.tau_actuator, len(names))
     fig, axes = subplots(
         len(names), 1, figsize=(7, 1.9 * len(names) + 0.6), sharex=True, constrained_layout=True
     )

@@ -15,7 +15,7 @@ accumulators of the kernel, and, when built from a scenario, the scenario as TOM
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import xarray as xr
 
@@ -38,7 +38,7 @@ if TYPE_CHECKING:
     from .sim.closed_loop import AuxLayout
     from .sim.simulate import RawRun
 
-__all__ = ["make_dataset", "save_dataset", "load_dataset", "status_text"]
+__all__ = ["component_units", "make_dataset", "save_dataset", "load_dataset", "status_text"]
 
 
 def status_text(
@@ -83,6 +83,33 @@ def status_text(
 
 STOPS_IN_THE_LOOP = (SINGULAR_C2, LOOP_GAIN, NONFINITE_STATE, NONFINITE_CONTROL)
 """The status codes the compiled loop sets: each arises at a sample or in an RK4 step."""
+
+
+def _unit_attrs(attrs: dict[str, Any]) -> dict[str, Any]:
+    # `units` is one string, as CF and xarray's plot labels read it: the unit when every
+    # component shares it, else the components' units joined ("m, m, rad"); the list itself
+    # is `component_units`, one per entry of the variable's last dimension.
+    units = attrs.get("units")
+    if not isinstance(units, (tuple, list)):
+        return attrs
+    listed = [str(u) for u in units]
+    joined = listed[0] if len(set(listed)) == 1 else ", ".join(listed)
+    return {**attrs, "units": joined, "component_units": listed}
+
+
+def component_units(var: xr.DataArray, n: int) -> list[str]:
+    """The unit of each of the ``n`` components of ``var`` (its last dimension).
+
+    Reads ``component_units``; a file without it (one unit for all, or an earlier eltrack's
+    list under ``units``) gives that unit ``n`` times or the list. Missing: empty strings.
+    """
+    listed = var.attrs.get("component_units")
+    if listed is None:
+        units = var.attrs.get("units", "")
+        listed = [units] * n if isinstance(units, str) else units
+    # A list attribute reads back from the file as a numpy array, one entry as a string.
+    listed = [str(listed)] if isinstance(listed, str) else [str(u) for u in listed]
+    return listed if len(listed) == n else [""] * n
 
 
 def make_dataset(
@@ -180,8 +207,7 @@ def make_dataset(
             attrs["units"] = spec.units
         data[name] = (("time", *spec.dims), block, attrs)
     for key, (dims, arr, attrs) in list(data.items()):
-        attrs = {k: (list(val) if isinstance(val, tuple) else val) for k, val in attrs.items()}
-        data[key] = (dims, arr, attrs)
+        data[key] = (dims, arr, _unit_attrs(attrs))
     coords = {
         "time": ("time", time, {"units": "s"}),
         "coord": ("coord", list(plant.coordinates)),
