@@ -168,6 +168,35 @@ def test_a_wrong_baseline_value_is_bad_input_before_any_run(override, controller
         compare(sc, ["ranb", controller], progress=lambda *a: pytest.fail("a run started"))
 
 
+def test_a_narrow_terminal_gets_the_table_without_the_per_actuator_columns(comparison):
+    def headers(table):
+        return [str(c.header) for c in table.columns]
+
+    assert "tv_tau_per_s" in headers(comparison.table(200))
+    assert "tv_tau_per_s" in headers(comparison.table())
+    narrow = headers(comparison.table(80))
+    assert "tv_tau_per_s" not in narrow and "max_abs_tau_late" not in narrow
+    assert narrow[0] == "controller" and narrow[-1] == "status"
+
+
+def test_the_terminal_table_keeps_names_whole_on_a_narrow_terminal():
+    from rich.console import Console
+
+    from eltrack.tables import rich_table, short_status
+
+    names = ["ranb_no_adapt", "ranb_no_network", "ranb_no_psi", "adaptive_backstepping"]
+    stop = "stopped at t = 0 s: loop gain |f| >= 1 (value 1.64) in the first RK4 step (to t = 1 s)"
+    rows = [{"controller": n, "rms_z1": 0.0024962, "status": stop} for n in names]
+    console = Console(width=40, record=True)
+    console.print(rich_table(rows, ["controller", "rms_z1", "status"], "t", 3))
+    text = console.export_text()
+    assert all(name in text for name in names), text
+    assert short_status(stop) == "stopped at t = 0 s: loop gain |f| >= 1"
+    raised = "stopped at t = 1 s: a model raised between t = 1 s and 2 s (the run ...): E: x"
+    assert short_status(raised) == "stopped at t = 1 s: a model raised"
+    assert short_status("ok") == "ok"
+
+
 def test_cli_compare(tmp_path):
     out = tmp_path / "cmp"
     args = ["compare", "paper_usv", "--controllers", "pid,sliding_mode_sat", "--out", str(out),

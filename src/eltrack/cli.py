@@ -343,9 +343,10 @@ def compare(
         progress.update(task, description="writing results")
         with _writing(folder):
             written = result.write(folder)
-    console.print(result.table())
+    console.print(result.table(console.width))
     console.print(
-        f"wrote {escape(str(folder))}/comparison.csv, comparison.md, comparison.json and "
+        f"wrote {escape(str(folder))}/comparison.csv, comparison.md (every metric), "
+        "comparison.json and "
         f"{_figures_written([p for p in written if p.suffix in ('.png', '.svg')])}",
         highlight=False,
     )

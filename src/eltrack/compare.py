@@ -391,10 +391,17 @@ class Comparison:
                 return float(run.dataset.attrs["late_start"])
         return float(self.scenario.simulation.late_start)
 
-    def table(self) -> Table:
-        """A compact rich table for the terminal."""
-        cols = ("controller", "rms_z1", "max_z1", "max_z1_all", "max_abs_tau_late",
-                "tv_tau_per_s", "adapting_fraction", "status")  # fmt: skip
+    def table(self, width: int | None = None) -> Table:
+        """A compact rich table for the terminal.
+
+        Below ``width`` = 160 columns (the whole table's), the per-actuator metrics are left
+        out, which comparison.md has: wrapped into columns a few characters wide, their
+        numbers would be cut.
+        """
+        cols = ["controller", "rms_z1", "max_z1", "max_z1_all", "max_abs_tau_late",
+                "tv_tau_per_s", "adapting_fraction", "status"]  # fmt: skip
+        if width is not None and width < 160:
+            cols = [c for c in cols if c not in ("max_abs_tau_late", "tv_tau_per_s")]
         return rich_table(self.rows(), cols, f"{self.scenario.name}: comparison", digits=3)
 
     def _plotted(self) -> list[tuple[int, ControllerRun]]:

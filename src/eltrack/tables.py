@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,15 @@ from rich.table import Table
 
 from .atomic import atomic_path
 
-__all__ = ["flatten_row", "format_value", "rich_table", "to_csv", "to_markdown", "write_text"]
+__all__ = [
+    "flatten_row",
+    "format_value",
+    "rich_table",
+    "short_status",
+    "to_csv",
+    "to_markdown",
+    "write_text",
+]
 
 
 def format_value(value: Any, digits: int = 4) -> str:
@@ -107,11 +116,29 @@ def rich_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], title: st
                digits: int = 4) -> Table:  # fmt: skip
     """The same table for the terminal."""
     table = Table(title=title, show_header=True, header_style="bold")
+    cells = [
+        [short_status(row.get(c)) if c == "status" else format_value(row.get(c), digits)
+         for c in columns]
+        for row in rows
+    ]  # fmt: skip
     for i, col in enumerate(columns):
-        table.add_column(col, justify="left" if i == 0 or col == "status" else "right")
-    for row in rows:
-        table.add_row(*(format_value(row.get(c), digits) for c in columns))
+        if i == 0:
+            # The rows' names stay whole on a narrow terminal (the other columns wrap): cut,
+            # "ranb_no_adapt" and "ranb_no_psi" would both read "ranb_n…".
+            width = max([len(col), *(len(c[0]) for c in cells)])
+            table.add_column(col, justify="left", no_wrap=True, min_width=width)
+        else:
+            table.add_column(col, justify="left" if col == "status" else "right")
+    for row in cells:
+        table.add_row(*row)
     return table
+
+
+def short_status(status: Any) -> str:
+    """A run's status for a terminal's table: when and why, without the offending value and
+    the where (``stopped at t = 0 s: loop gain |f| >= 1``); the files keep the whole text."""
+    text = format_value(status, 4)
+    return re.split(r" \(value | between t = ", text, maxsplit=1)[0]
 
 
 def write_text(path: str | Path, text: str) -> Path:
