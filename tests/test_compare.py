@@ -359,3 +359,13 @@ def test_sweep_keeps_list_values_whole_and_names_its_steps(tmp_path):
     assert "(T = 0.5 s, dt = 0.001 s)" in result.to_markdown()
     written = steps.write(tmp_path, figures=False)
     assert json.loads((tmp_path / "sweep.json").read_text()) and len(written) >= 3
+
+
+def test_a_chattering_law_is_told_from_the_others_by_its_total_variation():
+    from eltrack.compare import _chattering
+
+    # The paper run's figures: the laws' forces vary at 0.3-0.4 N/s, the sign switching's at
+    # thousands.
+    assert _chattering({0: 0.38, 1: 0.39, 2: 0.35, 3: 2900.0, 4: 0.0}) == {3}
+    assert _chattering({0: 0.38, 1: 3.0, 2: 0.35}) == set()  # eight times: not chattering
+    assert _chattering({0: 1.0, 1: 1e4}) == set()  # two runs: no median to speak of

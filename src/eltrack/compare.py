@@ -447,19 +447,42 @@ class Comparison:
         late = self.late_start()
         typical = np.zeros(len(acts))
         peak = np.zeros(len(acts))
-        for i, run in self._plotted():
+        plotted = self._plotted()
+        chatter = _chattering({i: _total_variation(run) for i, run in plotted})
+        # The steady window's axis spans the others: a chattering law's band (the sign
+        # switching, tens of newtons wide) would flatten every other curve to a line.
+        calm = np.full((len(acts), 2), np.nan)
+        for i, run in plotted:
             ds = run.dataset
             units = component_units(ds.tau_actuator, len(acts))
             window = ds.time.values >= late
+            style = {**_style(i, 0.7), "alpha": 0.4} if i in chatter else _style(i, 0.7)
             for j, act in enumerate(acts):
                 u = ds.tau_actuator.sel(actuator=act).values
-                axes[j, 0].plot(ds.time, u, **_style(i, 0.7), label=run.name)
-                axes[j, 1].plot(ds.time.values[window], u[window], **_style(i, 0.7))
+                axes[j, 0].plot(ds.time, u, **style, label=run.name)
+                axes[j, 1].plot(ds.time.values[window], u[window], **style)
                 axes[j, 0].set_ylabel(f"{act} [{units[j]}]")
-                if np.any(window) and np.any(np.isfinite(u[window])):
-                    typical[j] = max(typical[j], float(np.nanmedian(np.abs(u[window]))))
+                steady = u[window][np.isfinite(u[window])]
+                if steady.size:
+                    typical[j] = max(typical[j], float(np.median(np.abs(steady))))
+                    if i not in chatter:
+                        calm[j] = (
+                            np.fmin(calm[j, 0], steady.min()),
+                            np.fmax(calm[j, 1], steady.max()),
+                        )
                 if np.any(np.isfinite(u)):
                     peak[j] = max(peak[j], float(np.nanmax(np.abs(u))))
+        if chatter:
+            names = ", ".join(run.name for i, run in plotted if i in chatter)
+            for j in range(len(acts)):
+                lo, hi = calm[j]
+                if np.isfinite(lo) and np.isfinite(hi):
+                    pad = 0.25 * (hi - lo) if hi > lo else 0.05 * max(abs(hi), 1e-12)
+                    axes[j, 1].set_ylim(lo - pad, hi + pad)
+            axes[0, 1].text(
+                0.01, 0.98, f"{names}: beyond this axis (whole run at left)",
+                transform=axes[0, 1].transAxes, va="top", fontsize=7, color="0.3",
+            )  # fmt: skip
         for j in range(len(acts)):
             # The linear band up to the decade above the steady forces: a threshold between
             # decades put the ±0.1 ticks of a 0.66 N m band on top of the 0 tick.
@@ -468,7 +491,7 @@ class Comparison:
             band = 10.0 ** np.ceil(np.log10(max(typical[j], 1e-3)))
             if peak[j] > 10.0 * band:
                 axes[j, 0].set_yscale("symlog", linthresh=band)
-        axes[0, 0].set_title("actuator forces, whole run (symmetric log where they span decades)")
+        axes[0, 0].set_title("whole run (symmetric log where forces span decades)")
         axes[0, 1].set_title(f"steady-state window (t >= {late:g} s)")
         axes[-1, 0].set_xlabel("time [s]")
         axes[-1, 1].set_xlabel("time [s]")
@@ -510,6 +533,16 @@ _LINESTYLES = ("-", "--", "-.", ":")
 def _style(i: int, lw: float = 1.0) -> dict[str, Any]:
     # Colour and dash both vary, so coinciding curves (the ablations often do) stay visible.
     return {"color": f"C{i % 10}", "ls": _LINESTYLES[(i // 10 + i) % 4], "lw": lw}
+
+
+def _chattering(tv: dict[int, float]) -> set[int]:
+    """The runs whose forces vary over ten times as fast as the median run's (total
+    variation per second), among three or more: a switching law's chattering."""
+    values = [v for v in tv.values() if v > 0]
+    if len(values) < 3:
+        return set()
+    median = float(np.median(values))
+    return {i for i, v in tv.items() if v > 10.0 * median}
 
 
 def _total_variation(run: ControllerRun) -> float:
