@@ -154,6 +154,44 @@ def test_a_controller_the_plant_has_no_model_for_is_a_row(tmp_path, monkeypatch)
 
 
 @pytest.mark.parametrize(
+    ("gravity", "why"), [("raises", "raised RuntimeError: beyond the rail"), ("nan", "not finite")]
+)
+def test_a_model_that_fails_along_the_reference_makes_the_sliding_modes_rows(
+    tmp_path, gravity, why
+):
+    # The switching gain's rule evaluates the nominal model along p_d(t), where this one
+    # fails (r > 0.95 m): the sliding modes are rows that say so, the others run.
+    from pathlib import Path
+
+    root = Path(__file__).parents[1]
+    module = tmp_path / "rail.py"
+    module.write_text(
+        (root / "examples/user_plant.py").read_text()
+        + "\n\ndef rail(p):\n    if p[1] > 0.95:\n"
+        + ("        raise RuntimeError('beyond the rail')\n" if gravity == "raises" else
+           "        return np.array([np.nan, 0.0])\n")
+        + "    return gravity(p)\n"
+    )  # fmt: skip
+    sc = load_scenario(
+        root / "examples/user_plant.toml",
+        {"plant.module": str(module), "plant.gravity": "rail", "simulation.horizon": 1.0,
+         "reference.amplitude": [0.5, 0.3]},
+    )  # fmt: skip
+    result = compare(sc, ["pid", "sliding_mode_sat", "sliding_mode_sign"])
+    status = {r.name: r.status for r in result.runs}
+    for name in ("sliding_mode_sat", "sliding_mode_sign"):
+        assert status[name].startswith("not built: baselines.sliding_mode.switching_gain: its rule")
+        assert why in status[name]
+    # The PID runs (and meets the rail itself, at about 0.48 s: a row of its own).
+    assert status["pid"].startswith("stopped at t = 0.4"), status["pid"]
+    # A comparison without a sliding mode does not evaluate the rule at all.
+    from eltrack.compare import comparison_scenarios
+
+    _, filled, _ = comparison_scenarios(sc, ["pid"])
+    assert filled["sliding_mode"] == ["Lambda", "K"]
+
+
+@pytest.mark.parametrize(
     ("override", "controller", "message"),
     [
         ({"baselines.sliding_mode.switching_gain": [1, 2]}, "sliding_mode_sat", "switching_gain"),

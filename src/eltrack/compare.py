@@ -158,7 +158,10 @@ def _as_gain(values: np.ndarray) -> float | list[float]:
 
 
 def matched_baselines(
-    scenario: Scenario, plant: Plant | None = None, reference: Reference | None = None
+    scenario: Scenario,
+    plant: Plant | None = None,
+    reference: Reference | None = None,
+    switching: bool = True,
 ) -> tuple[BaselinesConfig, dict[str, list[str]]]:
     """The scenario's baseline tables, with every gain it does not state set by the rule.
 
@@ -170,6 +173,10 @@ def matched_baselines(
         an override).
     plant, reference : optional
         The built components, for the sliding-mode switching gain; built when omitted.
+    switching : bool
+        Set the sliding mode's switching gain by its rule when unstated (it evaluates the
+        plant's nominal model along the reference). False leaves it as it is, for a
+        comparison that runs no sliding mode.
 
     Returns
     -------
@@ -177,6 +184,12 @@ def matched_baselines(
         The tables to run with.
     filled : dict
         Table name -> the keys the rule filled in.
+
+    Raises
+    ------
+    NotApplicableError
+        The switching gain's rule could not be evaluated: the nominal model raised, or gave
+        no finite value, along the reference (the sliding mode's rows say so).
     """
     base = scenario.baselines
     ranb = _ranb(scenario)
@@ -195,15 +208,26 @@ def matched_baselines(
             tables[name] = cfg.model_copy(update=update)
             filled[name] += unset
     smc = tables["sliding_mode"]
-    if "switching_gain" not in smc.model_fields_set:
+    if switching and "switching_gain" not in smc.model_fields_set:
         if plant is None or reference is None:
             plant, reference, _ = scenario.build()
         model = plant.nominal
         if model is not None and model.inertia is not None:
             B = input_scale(smc.input_scale, plant.nominal_inverse_inertia, plant.n)
-            eta, _ = switching_gain_rule(
-                model, reference, B, scenario.simulation.horizon, np.asarray(smc.Lambda, float)
-            )
+            try:
+                eta, _ = switching_gain_rule(
+                    model, reference, B, scenario.simulation.horizon, np.asarray(smc.Lambda, float)
+                )
+            except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
+                raise NotApplicableError(
+                    f"baselines.sliding_mode.switching_gain: its rule evaluates the nominal "
+                    f"model along the reference, which raised {type(exc).__name__}: {exc}"
+                ) from None
+            if not np.all(np.isfinite(eta)):
+                raise NotApplicableError(
+                    "baselines.sliding_mode.switching_gain: its rule evaluates the nominal "
+                    "model along the reference, which gave a value that is not finite"
+                )
             tables["sliding_mode"] = smc.model_copy(update={"switching_gain": eta.tolist()})
             filled["sliding_mode"].append("switching_gain")
     return BaselinesConfig(**tables), filled
@@ -270,9 +294,19 @@ def comparison_scenarios(
     """
     # The plant and the reference must build, whichever controller runs.
     plant, reference, _ = scenario.build()
-    baselines, filled = matched_baselines(scenario, plant, reference)
+    sliding = [n for n in names if _BASELINE_TABLES.get(n) == "sliding_mode"]
+    failed: NotApplicableError | None = None
+    try:
+        baselines, filled = matched_baselines(scenario, plant, reference, bool(sliding))
+    except NotApplicableError as exc:
+        # The sliding modes' rows say why; the other controllers run.
+        failed = exc
+        baselines, filled = matched_baselines(scenario, plant, reference, switching=False)
     scenarios: dict[str, Scenario | NotApplicableError] = {}
     for name in names:
+        if failed is not None and name in sliding:
+            scenarios[name] = failed
+            continue
         sc = comparison_scenario(scenario, name, baselines)
         try:
             sc.build()
