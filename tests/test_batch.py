@@ -195,3 +195,41 @@ def test_the_compiled_calls_release_the_gil(components):
         lambda: run_loop(loop, plant, reference, controller, DT, 400_000, 1000, chunks=1)
     )
     assert stall < 0.3 * took, (stall, took)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_run_whose_model_raises_is_a_run_of_its_own(threads):
+    # The kernel call unwinds every run of its group: simulate_batch then runs them one at a
+    # time, and only the run whose model raised stops; the other is the single run, exactly.
+    from pathlib import Path
+
+    from eltrack.controllers.base import MODEL_RAISED
+    from eltrack.plants.user import load_user_module
+
+    root = Path(__file__).parents[1]
+    example = load_user_module(str(root / "examples/user_plant.py"))
+
+    def gravity(p):
+        if p[0] > 0.7:  # a table that ends at 0.7 rad
+            raise RuntimeError(f"theta beyond the table: {p[0]:.3f}")
+        return example.gravity(p)
+
+    scenario = load_scenario(root / "examples/user_plant.toml", {"simulation.horizon": 2.0})
+    _, _, controller = scenario.build()
+    from eltrack import el_plant, sinusoid_reference
+
+    plant = el_plant(example.inertia, example.coriolis, gravity, initial_position=[0.3, 0.8])
+    runs = [
+        (plant, sinusoid_reference([0.3, 0.8], [a, 0.2], [0.7, 1.1]), controller)
+        for a in (0.1, 0.6)
+    ]
+    out, _ = simulate_batch(runs, 1e-3, 2.0, record_every=10, late_start=1.0, threads=threads)
+    alone = [simulate(*r, dt=1e-3, horizon=2.0, record_every=10, late_start=1.0) for r in runs]
+    assert [r.status for r in out] == [OK, MODEL_RAISED]
+    assert "RuntimeError: theta beyond the table" in out[1].error
+    for res, ds, comps in zip(out, alone, runs, strict=True):
+        assert res.stop_time == ds.attrs["stop_time"]
+        again = make_dataset(res.raw(), *comps, build_closed_loop(*comps).layout)
+        assert again.attrs["status"] == ds.attrs["status"]
+        np.testing.assert_array_equal(again.p.values, ds.p.values)
+        assert run_metrics(res)["rms_z1"] == compute_metrics(ds)["rms_z1"]

@@ -42,7 +42,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from .atomic import atomic_path, check_writable
 from .forkserver import start_forkserver
 from .interrupts import held_interrupts, interrupts_outside_finalizers
-from .metrics import METRIC_NAMES, compute_metrics, run_metrics
+from .metrics import METRIC_NAMES, run_metrics
 from .result import make_dataset, status_text
 from .scenario import Scenario, ScenarioError, load_scenario, parse_toml, read_text
 
@@ -649,7 +649,6 @@ def run_chunk(task: ChunkTask) -> xr.Dataset:
     """
     from .sim.batch import simulate_batch
     from .sim.closed_loop import build_closed_loop
-    from .sim.simulate import simulate, steps_for
 
     start = time.perf_counter()
     base = Scenario.model_validate(task.scenario)
@@ -684,31 +683,11 @@ def run_chunk(task: ChunkTask) -> xr.Dataset:
     compile_s = kernel_s = 0.0
     calls = 0
     for (dt, horizon, late), members in groups.items():
-        try:
-            outcomes, timing = simulate_batch(
-                [c for _, c in members], dt, horizon, task.series_every, late, task.threads
-            )
-        except Exception:  # noqa: BLE001 - a user's Python model raised in one of the runs
-            # The batch call unwinds all its runs, and from its threads numba reports a bare
-            # SystemError: run each alone, as `eltrack run` would, so that the one whose model
-            # raised becomes a row of its own (status code MODEL_RAISED, the exception in its
-            # status, its metrics up to there) and the others are kept, bit for bit the same.
-            for j, comps in members:
-                ds = simulate(*comps, dt=dt, horizon=horizon,
-                              record_every=task.series_every or steps_for(horizon, dt),
-                              late_start=late)  # fmt: skip
-                compile_s += ds.attrs["compile_s"]
-                kernel_s += ds.attrs["sim_wall_s"]
-                calls += 1
-                code[j] = ds.attrs["status_code"]
-                stop_time[j] = ds.attrs["stop_time"]
-                late_start[j] = ds.attrs["late_start"]
-                n_steps[j] = ds.attrs["n_steps"]
-                status[j] = ds.attrs["status"]
-                metrics[j] = compute_metrics(ds)
-                if task.series_every:
-                    series[j] = ds[list(SERIES_VARIABLES)]
-            continue
+        # A run whose Python model raises is a row of its own (MODEL_RAISED, its metrics up
+        # to there): simulate_batch then runs that group one run at a time.
+        outcomes, timing = simulate_batch(
+            [c for _, c in members], dt, horizon, task.series_every, late, task.threads
+        )
         compile_s += timing.compile_s
         kernel_s += timing.wall_s
         calls += timing.groups
@@ -718,7 +697,7 @@ def run_chunk(task: ChunkTask) -> xr.Dataset:
             late_start[j] = res.late_start
             n_steps[j] = max(res.k_done - 1, 0)
             status[j] = status_text(
-                res.status, res.stop_time, res.fault_value, k_done=res.k_done, dt=res.dt
+                res.status, res.stop_time, res.fault_value, res.error, res.k_done, res.dt
             )
             metrics[j] = run_metrics(res)
             if task.series_every:

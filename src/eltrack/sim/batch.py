@@ -39,7 +39,7 @@ from ..plants.base import Plant
 from ..references import Reference
 from ..specialize import specialize
 from .closed_loop import ClosedLoop, accumulator_size, build_closed_loop, new_accumulators
-from .simulate import RawRun, late_window_start, steps_for
+from .simulate import RawRun, late_window_start, run_loop, steps_for
 
 __all__ = ["BatchRun", "BatchTimings", "batch_kernel", "run_batch", "simulate_batch"]
 
@@ -193,6 +193,9 @@ class BatchRun:
         Recorded state and ``aux`` rows (valid up to :attr:`n_recorded`).
     late_start_requested : float or None
         The window start the scenario asked for (the metrics name the rule they used).
+    error : str
+        For a run whose Python model raised (status ``MODEL_RAISED``): when, and the
+        exception, as :func:`eltrack.sim.simulate.run_loop` words it.
     """
 
     status: int
@@ -208,6 +211,7 @@ class BatchRun:
     rec_y: np.ndarray | None = None
     rec_aux: np.ndarray | None = None
     late_start_requested: float | None = None
+    error: str = ""
 
     @property
     def stop_time(self) -> float:
@@ -260,7 +264,12 @@ class BatchRun:
             ),
             sim_wall_s=0.0,
             compile_s=0.0,
+            error=self.error,
         )
+
+
+UNFINISHED = -2
+"""Status of a run the batch kernel did not finish (its model raised in a kernel thread)."""
 
 
 def _stack(rows: Sequence[np.ndarray], label: str) -> np.ndarray:
@@ -352,7 +361,10 @@ def run_batch(
     acc = np.tile(new_accumulators(nu), (runs, 1))
     if acc.shape[1] != accumulator_size(nu):  # pragma: no cover - layout guard
         raise AssertionError("accumulator layout")
-    out_i = np.zeros((runs, 2), dtype=np.int64)
+    # A run the kernel did not finish keeps this status: an exception raised in a kernel
+    # thread (a user's Python model, through objmode) ends that run's iteration, and numba
+    # may not report it at all (seen: status 0 with no sample, and no error).
+    out_i = np.full((runs, 2), UNFINISHED, dtype=np.int64)
     out_f = np.zeros((runs, 1 + loop.ny))
     steps = np.int64(n_steps)
     stride64 = np.int64(stride)
@@ -413,6 +425,10 @@ def run_batch(
             numba.set_parallel_chunksize(previous_chunk)
             numba.set_num_threads(previous_threads)
 
+    if np.any(out_i[:, 0] == UNFINISHED):
+        raise RuntimeError(
+            f"{int(np.sum(out_i[:, 0] == UNFINISHED))} run(s) of the batch did not finish"
+        )
     out = []
     for r in range(runs):
         out.append(
@@ -442,6 +458,46 @@ def _structure_key(loop: ClosedLoop, plant: Plant, reference: Reference, ctrl: C
         ctrl.params.shape,
         plant.actuator_size,
     )
+
+
+def _one_by_one(
+    loop: ClosedLoop,
+    comps: Sequence[tuple[Plant, Reference, Controller]],
+    dt: float,
+    n_steps: int,
+    record_every: int,
+    late_start: float,
+) -> tuple[list[BatchRun], BatchTimings]:
+    out = []
+    compile_s = wall_s = 0.0
+    for plant, reference, controller in comps:
+        # No series asked for: the first and the last valid sample only, as the batch keeps.
+        every = record_every or n_steps + 1
+        raw = run_loop(loop, plant, reference, controller, dt, n_steps, every, late_start)
+        if raw.interrupted:
+            # As simulate: a Ctrl-C stops the caller, not just this run.
+            raise KeyboardInterrupt
+        compile_s += raw.compile_s
+        wall_s += raw.sim_wall_s
+        start = np.concatenate([plant.initial_state, controller.initial_state])
+        out.append(
+            BatchRun(
+                status=raw.status,
+                k_done=raw.k_done,
+                fault_value=raw.fault_value,
+                acc=raw.acc,
+                y_final=raw.y[-1].copy() if len(raw.y) else start,
+                n_steps=n_steps,
+                dt=float(dt),
+                late_start=raw.late_start,
+                nu=plant.actuator_size,
+                record_every=record_every,
+                rec_y=raw.y if record_every else None,
+                rec_aux=raw.aux if record_every else None,
+                error=raw.error,
+            )
+        )
+    return out, BatchTimings(compile_s=compile_s, wall_s=wall_s, groups=1, threads=1)
 
 
 def simulate_batch(
@@ -494,19 +550,26 @@ def simulate_batch(
     for members in groups.values():
         loop = loops[members[0]]
         comps = [runs[i] for i in members]
-        out, timing = run_batch(
-            loop,
-            [p.params for p, _, _ in comps],
-            [r.params for _, r, _ in comps],
-            [c.params for _, _, c in comps],
-            [np.concatenate([p.initial_state, c.initial_state]) for p, _, c in comps],
-            comps[0][0].actuator_size,
-            dt,
-            n_steps,
-            t_late,
-            record_every,
-            threads,
-        )
+        try:
+            out, timing = run_batch(
+                loop,
+                [p.params for p, _, _ in comps],
+                [r.params for _, r, _ in comps],
+                [c.params for _, _, c in comps],
+                [np.concatenate([p.initial_state, c.initial_state]) for p, _, c in comps],
+                comps[0][0].actuator_size,
+                dt,
+                n_steps,
+                t_late,
+                record_every,
+                threads,
+            )
+        except Exception:  # noqa: BLE001 - a user's Python model raised in one of the runs
+            # The call unwinds every run of the group (from its threads numba reports a bare
+            # SystemError): each runs alone, so that the one whose model raised is a run of
+            # its own (MODEL_RAISED, when and the exception in `error`, its samples before the
+            # stretch in which it did) and the others are kept, bit for bit the same.
+            out, timing = _one_by_one(loop, comps, dt, n_steps, record_every, late_start)
         for i, res in zip(members, out, strict=True):
             res.late_start_requested = float(late_start)
             results[i] = res
