@@ -276,6 +276,18 @@ def test_a_control_that_is_not_finite_is_reported_with_its_value():
     assert ds.attrs["status"].endswith(f"(value {ds.attrs['fault_value']}) at the initial state")
 
 
+def test_a_force_that_is_not_finite_at_an_rk4_stage_is_named_as_such():
+    # gamma_d = 1e200: the first step's rate of lambda_d overflows at its second stage, and the
+    # force with it; fed on, the infinite rate of eq. (18) made the next stage's Ĉ2 look
+    # singular ("C2_hat singular (value 0)").
+    sc = load_scenario("paper_usv", {"controller.gamma_d": 1e200, "simulation.horizon": 0.1})
+    ds = simulate(*sc.build(), dt=1e-3, horizon=0.1)
+    assert ds.attrs["status_code"] == NONFINITE_CONTROL
+    assert ds.attrs["stop_time"] == 0.0 and ds.sizes["time"] == 1
+    assert np.isinf(ds.attrs["fault_value"])
+    assert "control not finite (value -inf) in the first RK4 step" in ds.attrs["status"]
+
+
 def test_monitor_layout_is_stable():
     assert MONITORS[-2:] == ("loop_gain", "robust_gain")
     assert NONFINITE_STATE != OK

@@ -332,6 +332,18 @@ def _rhs_template(t, y, ydot, args):
     )
     if status != 0:
         return status
+    # A force that is not finite stops the run at the stage that made it: fed on, it shows up
+    # as another fault (through the rate of eq. (18), an infinite Ĉ2 that the next stage's
+    # inverse calls singular). A branch-free test first; the value is looked up only then.
+    bad = False
+    for i in range(N):
+        bad |= not np.isfinite(tau[i])
+    if bad:
+        for i in range(N):
+            if not np.isfinite(tau[i]):
+                aux[FAULT] = tau[i]
+                break
+        return NONFINITE_CONTROL
     plant_rhs(t, x, tau, P, ydot[0:NX])
     return 0
 
@@ -398,14 +410,8 @@ def _advance_template(
     y_prev = work[6]
     for k in range(k_start, k_stop):
         t = k * dt
+        # A force that is not finite is a stop of the right-hand side, at every stage.
         status = sample(t, y, k1, args)
-        if status == 0:
-            for i in range(N):
-                if not np.isfinite(aux[i]):
-                    status = NONFINITE_CONTROL
-                    # The offending value is what the status reports (it was left at 0).
-                    aux[FAULT] = aux[i]
-                    break
         if status != 0:
             fault = aux[FAULT]
             if k > 0:
