@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eltrack import ranb_controller, simulate
+from eltrack import load_scenario, ranb_controller, simulate
 from eltrack.realtime import ControllerStepper, ControllerStoppedError
 
 
@@ -185,6 +185,19 @@ def test_a_force_that_is_not_finite_is_named_by_its_value(controller, reference)
     stepper = ControllerStepper(controller, reference, dt=1e-3)
     with pytest.raises(ControllerStoppedError, match=r"control not finite \(value \["):
         stepper.step(0.0, [1e308, 0.0, 0.0], [0.0, 0.0, 0.0])
+
+
+def test_a_step_that_would_make_an_estimate_infinite_stops_and_keeps_them():
+    # gamma_d = 1e308, 45 m off the circle, dt = 1 s: lambda_d's Euler step overflows. The
+    # simulator stops such a step ("state not finite"); so does the stepper, before the
+    # estimates change, rather than return a force and keep an infinite lambda_d.
+    scenario = load_scenario("paper_usv", {"controller.gamma_d": 1e308})
+    _, reference, controller = scenario.build()
+    stepper = ControllerStepper(controller, reference, dt=1.0)
+    before = stepper.state
+    with pytest.raises(ControllerStoppedError, match=r"t = 0 s: state not finite \(value inf\)"):
+        stepper.step(0.0, [50.0, 0.0, np.pi / 2], [0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(stepper.state, before)
 
 
 def test_a_plain_python_kernel_is_refused_by_name(controller, reference):

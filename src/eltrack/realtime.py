@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from .controllers.base import NONFINITE_CONTROL, OK, STATUS_MESSAGES, Controller
+from .controllers.base import NONFINITE_CONTROL, NONFINITE_STATE, OK, STATUS_MESSAGES, Controller
 from .plants.base import vector
 from .references import Reference
 from .sim.borrow import borrow
@@ -47,6 +47,12 @@ def _step_template(t, dt, p, v, R, C, state, work, rates, ref, tau, out):
     for i in range(N):
         if not np.isfinite(tau[i]):
             return NONFINITE_CONTROL
+    # The estimates advance only if every one stays finite: a step that would leave one
+    # infinite stops here, as the simulator's does, with the estimates as they were.
+    for i in range(NC):
+        if not np.isfinite(state[i] + dt * rates[i]):
+            out[out.shape[0] - 1] = state[i] + dt * rates[i]
+            return NONFINITE_STATE
     for i in range(NC):
         state[i] += dt * rates[i]
     return 0
