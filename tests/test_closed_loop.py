@@ -274,6 +274,15 @@ def test_a_control_that_is_not_finite_is_reported_with_its_value():
     # At t = 0 itself: nothing was kept, and the status says so.
     assert ds.sizes["time"] == 0
     assert ds.attrs["status"].endswith(f"(value {ds.attrs['fault_value']}) at the initial state")
+    # No sample, no metric: not forces and norms of 0 (the accumulators' start).
+    from eltrack import compute_metrics
+    from eltrack.metrics import run_metrics
+    from eltrack.sim.batch import simulate_batch
+
+    (batch,), _ = simulate_batch([sc.build()], 1e-3, 0.1)
+    for metrics in (compute_metrics(ds), run_metrics(batch)):
+        assert metrics["max_abs_tau"] is None and metrics["max_z1_all"] is None
+        assert metrics["C2_hat_norm_final"] is None and metrics["loop_gain_max"] is None
 
 
 def test_a_force_that_is_not_finite_at_an_rk4_stage_is_named_as_such():

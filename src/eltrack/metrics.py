@@ -108,7 +108,8 @@ def metrics_from_accumulators(
         "rms_z1": _finite_or_none(np.sqrt(acc[ACC_SUM_Z1SQ_LATE] / n_late)) if has_late else None,
         "max_z1": _finite_or_none(acc[ACC_MAX_Z1_LATE]) if has_late else None,
         "max_z1_all": _finite_or_none(acc[ACC_MAX_Z1_ALL]) if n_all > 0 else None,
-        "max_abs_tau": [_finite_or_none(x) for x in acc[base : base + nu]],
+        # No sample (a run stopped at its initial state): no force, not a force of 0.
+        "max_abs_tau": [_finite_or_none(x) for x in acc[base : base + nu]] if n_all > 0 else None,
         "max_abs_tau_late": (
             [_finite_or_none(x) for x in acc[base + nu : base + 2 * nu]] if has_late else None
         ),
@@ -118,15 +119,21 @@ def metrics_from_accumulators(
             else None
         ),
     }
+
+    def seen(x: float) -> float | None:
+        # A monitor of a run with no sample is its accumulator's start, not a value.
+        return _finite_or_none(x) if n_all > 0 else None
+
     for j, name in enumerate(MONITORS):
         if name in ("adapting",):
             continue
+
         key = {"loop_gain": "loop_gain_max"}.get(name)
         if key is not None:
-            out[key] = _finite_or_none(mon_max[j])
+            out[key] = seen(mon_max[j])
             continue
-        out[f"{name}_final"] = _finite_or_none(mon_final[j])
-        out[f"{name}_max"] = _finite_or_none(mon_max[j])
+        out[f"{name}_final"] = seen(mon_final[j])
+        out[f"{name}_max"] = seen(mon_max[j])
     # A controller without adaptation reports its "adapting" monitor as NaN: no fraction (null),
     # rather than the 0 the count of its NaN > 0.5 samples would give.
     adapts = np.isfinite(mon_final[MONITORS.index("adapting")])
