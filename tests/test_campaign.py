@@ -686,6 +686,9 @@ std = 0.1
     assert result.report == ["runs.csv", "summary.md", "summary.csv"]
     assert not (tmp_path / "o" / "worst_run").exists()
     assert not (tmp_path / "o" / "metrics.png").exists()
+    # The summary does not name figures that are not there, and says why.
+    summary = (tmp_path / "o" / "summary.md").read_text()
+    assert "metrics.png" not in summary and "No figures: no run reached the horizon" in summary
 
 
 def test_workers_elsewhere_on_this_machine_write_into_the_campaign_folder(

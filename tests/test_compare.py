@@ -407,3 +407,14 @@ def test_a_chattering_law_is_told_from_the_others_by_its_total_variation():
     assert _chattering({0: 0.38, 1: 0.39, 2: 0.35, 3: 2900.0, 4: 0.0}) == {3}
     assert _chattering({0: 0.38, 1: 3.0, 2: 0.35}) == set()  # eight times: not chattering
     assert _chattering({0: 1.0, 1: 1e4}) == set()  # two runs: no median to speak of
+
+
+def test_a_comparison_with_nothing_to_draw_leaves_no_earlier_figures(tmp_path):
+    sc = load_scenario("paper_usv", {**SHORT, "controller.lambda_tau_init": 1e6})
+    result = compare(sc, ["ranb"])
+    assert result.runs[0].dataset.sizes["time"] == 0  # stopped at its initial state
+    for ext in ("png", "svg"):
+        (tmp_path / f"comparison_z1.{ext}").write_text("an earlier comparison's")
+    written = result.write(tmp_path)
+    assert not list(tmp_path.glob("comparison_*.png")) and not list(tmp_path.glob("*.svg"))
+    assert {p.name for p in written} == {"comparison.csv", "comparison.md", "comparison.json"}

@@ -195,11 +195,24 @@ def write_summary(
         lines += [f"- run {r}: {s}" for r, s in stopped[:50]]
         if len(stopped) > 50:
             lines.append(f"- ... and {len(stopped) - 50} more (see runs.csv)")
-    lines += ["", "Figures: `metrics.png` (distributions), `sensitivity.png`.", ""]
+    if has_figures(ds):
+        lines += ["", "Figures: `metrics.png` (distributions), `sensitivity.png`.", ""]
+    else:
+        lines += [
+            "",
+            "No figures: no run reached the horizon, there is no distribution to draw.",
+            "",
+        ]
     md_path = folder / "summary.md"
     with atomic_path(md_path) as tmp:
         tmp.write_text("\n".join(lines))
     return [csv_path, md_path]
+
+
+def has_figures(ds: xr.Dataset) -> bool:
+    """Whether the campaign's distribution figures have anything to draw: a run that
+    reached the horizon."""
+    return bool(ds.sizes["run"]) and bool((ds["status_code"].values == OK).any())
 
 
 PLOTTED_METRICS = (
@@ -361,12 +374,17 @@ def write_report(
     write_runs_csv(ds, folder / "runs.csv")
     write_summary(ds, folder, campaign, session, worst)
     written = ["runs.csv", "summary.md", "summary.csv"]
-    if ds.sizes["run"] and (ds["status_code"].values == OK).any():
+    if has_figures(ds):
         fig, _ = plot_metric_distributions(ds)
         save_figure(fig, folder, "metrics")
         fig, _ = plot_sensitivity(ds, campaign.spec.output.worst_metric)
         save_figure(fig, folder, "sensitivity")
         written.append("figures")
+    else:
+        # Not left from an earlier session of this folder beside a summary that says none.
+        for name in ("metrics", "sensitivity"):
+            for ext in ("png", "svg"):
+                (folder / f"{name}.{ext}").unlink(missing_ok=True)
     if worst is None:
         return written
     if data is not None:

@@ -184,7 +184,8 @@ def _execute(scenario: Scenario, out: Path) -> None:
         highlight=False,
     )
     if stop is not None:
-        where = f"at t = {ds.attrs['stop_time']:g} s of {ds.attrs['horizon']:g} s"
+        # Ten digits, as the status: 2799.999 s, not 2800 s.
+        where = f"at t = {ds.attrs['stop_time']:.10g} s of {ds.attrs['horizon']:.10g} s"
         raise _interrupted(where, "the files above hold the run up to there")
     if metrics["status"] != "ok":
         err_console.print(f"[bold yellow]run {escape(metrics['status'])}[/]", highlight=False)

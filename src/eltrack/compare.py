@@ -558,6 +558,12 @@ class Comparison:
             paths += save_figure(fig, out, "comparison_z1")
             fig, _ = self.plot_forces()
             paths += save_figure(fig, out, "comparison_forces")
+        elif figures:
+            # Nothing to draw (no run has a sample): an earlier comparison's figures in this
+            # folder must not stand beside these tables.
+            for name in ("comparison_z1", "comparison_forces"):
+                for ext in ("png", "svg"):
+                    (out / f"{name}.{ext}").unlink(missing_ok=True)
         return paths
 
 
