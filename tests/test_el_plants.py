@@ -503,7 +503,8 @@ def test_python_kind_factory(tmp_path, monkeypatch):
         ({"plant.link_mass_factors": [1.0, -1.0]}, "plant.link_mass_factors: must be positive"),
         (
             {"plant": {"kind": "python", "module": "no_such_file.py"}},
-            "plant.module: file not found: no_such_file.py",
+            r"plant.module: file not found: no_such_file.py \(a relative path is read from the "
+            r"working directory, /",
         ),
         (
             {"plant": {"kind": "python", "module": "no_such_module_anywhere"}},

@@ -42,6 +42,7 @@ __all__ = [
     "check_factors",
     "load_parameter_data",
     "real_array",
+    "searched",
     "shipped_file",
     "vector",
 ]
@@ -84,7 +85,7 @@ def load_parameter_data(source: str | Path, what: str) -> dict[str, Any]:
     ref = resources.files("eltrack.plants") / "data" / f"{source}.toml"
     if shipped_file(source, ref) is None and (path.suffix == ".toml" or path.exists()):
         if not path.is_file():
-            raise FileNotFoundError(f"{what} parameter file not found: {path}")
+            raise FileNotFoundError(f"{what} parameter file not found: {searched(path)}")
         try:
             return tomllib.loads(path.read_text(encoding="utf-8"))
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -94,6 +95,15 @@ def load_parameter_data(source: str | Path, what: str) -> dict[str, Any]:
     if not ref.is_file():
         raise FileNotFoundError(f"unknown {what} parameter set {source!r}")
     return tomllib.loads(ref.read_text())
+
+
+def searched(path: str | Path) -> str:
+    """``path`` for a "not found" message, with the folder a relative path was read from
+    (the working directory, not the scenario file's: a scenario run from elsewhere)."""
+    path = Path(path).expanduser()
+    if path.is_absolute():
+        return str(path)
+    return f"{path} (a relative path is read from the working directory, {Path.cwd()})"
 
 
 def shipped_file(source: str | Path, entry: Any) -> Any:

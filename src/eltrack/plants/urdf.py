@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from .base import Plant
+from .base import Plant, searched
 from .el import PythonModel, model_plant
 
 __all__ = [
@@ -120,7 +120,7 @@ def resolve_urdf(source: str | Path) -> Path:
             names = ", ".join(["arm2", *ROBOTS])
             raise ValueError(f"unknown robot {text!r} (built-in: {names}; or a .urdf file)")
     if not path.is_file():
-        raise ValueError(f"URDF file not found: {path}")
+        raise ValueError(f"URDF file not found: {searched(path)}")
     return path
 
 

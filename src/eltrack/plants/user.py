@@ -23,7 +23,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from .base import Plant
+from .base import Plant, searched
 
 __all__ = ["call_factory", "load_user_module", "user_function"]
 
@@ -48,7 +48,7 @@ def load_user_module(spec: str) -> ModuleType:
     if spec.endswith(".py") or "/" in spec or "\\" in spec:
         path = Path(spec).expanduser().resolve()
         if not path.is_file():
-            raise ValueError(f"module: file not found: {spec}")
+            raise ValueError(f"module: file not found: {searched(spec)}")
         key = (str(path), path.stat().st_mtime_ns)
         module = _LOADED.get(key)
         if module is not None:
