@@ -772,3 +772,79 @@ def test_a_python_model_that_overrides_disturbance_is_disturbed():
     quiet = Pushed()
     quiet.has_disturbance = False  # an explicit setting still wins
     assert model_plant(quiet, [0.0]).derivative(0.0, [0.0, 0.0], [0.0])[1] == 0.0
+
+
+CACHED_RUN = """
+import json, sys
+import eltrack
+from eltrack.sim.closed_loop import build_closed_loop
+sc = eltrack.load_scenario(sys.argv[1], {"plant.module": sys.argv[2], "simulation.horizon": 0.1})
+plant, reference, controller = sc.build()
+loop = build_closed_loop(plant, reference, controller)
+ds = eltrack.simulate(plant, reference, controller, dt=1e-3, horizon=0.1)
+print(json.dumps({"hits": sum(loop.advance.stats.cache_hits.values()),
+                  "status": ds.attrs["status"], "rms": eltrack.compute_metrics(ds)["max_z1_all"]}))
+"""
+
+
+def test_a_numpy_plants_closed_loop_is_cached_on_disk_like_a_built_in():
+    # The objmode kernels find the model by a key in the parameters, not as a constant baked
+    # into the code: a second process loads the closed loop from numba's cache (it compiled
+    # afresh in every process, 15-25 s, when the model was part of the kernels).
+    import json
+    import subprocess
+    import sys
+
+    toml = EXAMPLE.with_suffix(".toml")
+    outs = [
+        json.loads(
+            subprocess.run(
+                [sys.executable, "-c", CACHED_RUN, str(toml), str(EXAMPLE)],
+                capture_output=True,
+                text=True,
+                check=True,
+                timeout=600,
+            ).stdout
+        )  # fmt: skip
+        for _ in range(2)
+    ]
+    assert outs[1]["hits"] >= 1, outs
+    assert outs[0]["status"] == outs[1]["status"] == "ok"
+    assert outs[0]["rms"] == outs[1]["rms"]
+
+
+def test_two_numpy_models_in_one_process_each_call_their_own():
+    # One compiled loop serves every interpreted model: each plant's key picks its model.
+    def inertia(p):
+        return np.eye(1) * 2.0
+
+    def coriolis(p, v):
+        return np.zeros((1, 1))
+
+    def gravity_a(p):
+        return np.array([9.81 * np.sin(p[0])])
+
+    def gravity_b(p):
+        return np.array([0.0])
+
+    reference = sinusoid_reference([0.0], [0.0], [1.0])  # hold at 0
+    from eltrack import RBFNetwork, ranb_controller, simulate
+
+    network = RBFNetwork.uniform_box(4, [-1.0, -1.0], [1.0, 1.0], 1.0, 0)
+    runs = {}
+    for name, gravity in (("a", gravity_a), ("b", gravity_b)):
+        for compiled in (False, True):
+            fns = [njit(f) for f in (inertia, coriolis, gravity)] if compiled else (
+                inertia, coriolis, gravity)  # fmt: skip
+            plant = el_plant(*fns, initial_position=[0.5], compiled=compiled)
+            controller = ranb_controller(1, network, C2_hat_init=plant.nominal_inverse_inertia,
+                                         use_network=False, adapt=False)  # fmt: skip
+            runs[name, compiled] = simulate(plant, reference, controller, dt=1e-3, horizon=0.2)
+    for name in ("a", "b"):
+        # Each interpreted plant is its own model: the compiled route of the same functions.
+        np.testing.assert_allclose(
+            runs[name, False].p.values, runs[name, True].p.values, rtol=1e-13, atol=1e-15
+        )
+    # And the two models differ: gravity pulls the first arm off the second's path.
+    pa, pb = runs["a", False].p.values[-1, 0], runs["b", False].p.values[-1, 0]
+    assert abs(pa - pb) > 1e-3
