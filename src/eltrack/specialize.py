@@ -63,18 +63,14 @@ def cacheable(kernels: tuple[Any, ...]) -> bool:
     The digest of a specialized copy names its kernels by qualified name and module source. A
     kernel specialized in turn over run-time functions (computed torque over a closure of a
     user's own) has an importable name of its own while what it calls does not: two
-    different closures would then share one cache entry. (An interpreted model's right-hand
-    side is module-level and finds the model by a key in its parameters: it may share one.
-    Its EL view kernels opt out, see :mod:`eltrack.plants.el`.)
+    different closures would then share one cache entry. (An interpreted model's kernels are
+    module-level and find the model by a key in their parameters: they may share one.)
     """
     seen: set[int] = set()
     return all(reaches_only(k, _importable_dispatcher, seen) for k in kernels)
 
 
 def _importable_dispatcher(fn: Any) -> bool:
-    # A kernel may opt out (`_eltrack_uncached`): what reaches it is compiled per process.
-    if getattr(getattr(fn, "py_func", None), "_eltrack_uncached", False):
-        return False
     return hasattr(fn, "py_func") and _importable(fn)
 
 

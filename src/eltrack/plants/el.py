@@ -605,7 +605,7 @@ def objmode_rhs(t, x, tau, params, xdot):
     el_acceleration(t, x, tau, params, buf, n, xdot)
 
 
-@njit
+@njit(cache=True)
 def objmode_inertia(p, params, out):
     """D(p), scaled by the plant's inertia factor, of an interpreted model."""
     f = params[_F_D]
@@ -614,7 +614,7 @@ def objmode_inertia(p, params, out):
         _model_inertia(key, p, f, out)
 
 
-@njit
+@njit(cache=True)
 def objmode_coriolis(p, v, params, out):
     """V(p, v), scaled by the plant's Coriolis factor, of an interpreted model."""
     f = params[_F_V]
@@ -623,7 +623,7 @@ def objmode_coriolis(p, v, params, out):
         _model_coriolis(key, p, v, f, out)
 
 
-@njit
+@njit(cache=True)
 def objmode_gravity(p, params, out):
     """G(p), scaled by the plant's gravity factor, of an interpreted model."""
     f = params[_F_G]
@@ -631,15 +631,6 @@ def objmode_gravity(p, params, out):
     with objmode():
         _model_gravity(key, p, f, out)
 
-
-# The EL view kernels, which a model-based controller (computed torque) calls from its own
-# specialized kernel, are compiled per process, and so is what reaches them: cached on disk,
-# computed torque over them read its work array whole in a fresh cache (a slice of it was
-# boxed as the full array into the objmode call; seen with numba 0.68.1 in a clean clone, not
-# understood). The plant's right-hand side, which the paper's law and the baselines run
-# over, stays cached.
-for _view in (objmode_inertia, objmode_coriolis, objmode_gravity):
-    _view.py_func._eltrack_uncached = True
 
 _OBJMODE_KERNELS = (objmode_rhs, objmode_inertia, objmode_coriolis, objmode_gravity)
 
