@@ -114,8 +114,8 @@ def _polar_arm(scale: float):
 
 
 def test_each_numpy_model_steps_with_its_own_computed_torque():
-    # Computed torque over a user's numpy model: its kernel finds the model by the key in the
-    # model's parameters, so one cached compile serves both models, each with its own terms.
+    # Computed torque over a user's numpy model: its kernel calls the model's run-time
+    # wrappers, so the stepper over it must not share a cached compile with another model's.
     from eltrack import computed_torque_controller, el_plant, sinusoid_reference
     from eltrack.specialize import cacheable
 
@@ -127,7 +127,7 @@ def test_each_numpy_model_steps_with_its_own_computed_torque():
     for scale in (10.0, 1.0):
         model = el_plant(*_polar_arm(scale), initial_position=[0.3, 0.8])
         controller = computed_torque_controller(plant, model=model)
-        assert cacheable((controller.kernel,))
+        assert not cacheable((controller.kernel,))
         _, tau, _, _ = controller.evaluate(
             1.0, p, v, np.concatenate(reference(1.0)), controller.initial_state
         )

@@ -61,10 +61,9 @@ def cacheable(kernels: tuple[Any, ...]) -> bool:
     so is every compiled function it names, all the way down.
 
     The digest of a specialized copy names its kernels by qualified name and module source. A
-    kernel specialized in turn over run-time functions (computed torque over a closure of a
-    user's own) has an importable name of its own while what it calls does not: two
-    different closures would then share one cache entry. (An interpreted model's kernels are
-    module-level and find the model by a key in their parameters: they may share one.)
+    kernel specialized in turn over run-time functions (computed torque over a user's numpy
+    model: the model's objmode views are closures) has an importable name of its own while
+    what it calls does not: two different models would then share one cache entry.
     """
     seen: set[int] = set()
     return all(reaches_only(k, _importable_dispatcher, seen) for k in kernels)
