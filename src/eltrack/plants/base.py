@@ -190,10 +190,6 @@ class Plant:
         model-based baselines.
     metadata : dict
         Plain values describing the plant, stored with results.
-    model : object or None
-        For a plant of an interpreted model (numpy functions, Pinocchio), the model its
-        kernels call, found through the key in ``params``; held here so that it lives as long
-        as the plant.
     """
 
     name: str
@@ -214,7 +210,6 @@ class Plant:
     gravity: Any = None
     nominal: Plant | None = None
     metadata: dict = field(default_factory=dict)
-    model: Any = None
 
     def __post_init__(self) -> None:
         # A factor or a parameter large enough to overflow float64 (a mass factor of 1e308)

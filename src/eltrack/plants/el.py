@@ -30,9 +30,7 @@ Two ways to run them, one arithmetic:
   kernel, cached on disk when the functions live in an importable module;
 - plain Python/numpy functions are called through one ``numba.objmode`` block per evaluation
   of the right-hand side: the controller and the integrator stay compiled, only the plant's
-  terms are evaluated by the interpreter. Those kernels are module-level functions that find
-  the model by a key in the plant's parameters, so one compiled, disk-cached loop serves
-  every interpreted model.
+  terms are evaluated by the interpreter.
 
 Either way the terms land in a small buffer ``[D | V v | G | d]`` and the same compiled code
 (:func:`el_acceleration`) solves for the acceleration by Cholesky, so both forms give the
@@ -45,8 +43,6 @@ second route by subclassing :class:`PythonModel`; :mod:`eltrack.plants.urdf` doe
 from __future__ import annotations
 
 import inspect
-import itertools
-import weakref
 from collections.abc import Callable, Sequence
 from functools import lru_cache
 from typing import Any
@@ -549,99 +545,51 @@ class FunctionModel(PythonModel):
         return self._disturbance(t)
 
 
-# The interpreted models of this process, by key. The kernels below are module-level
-# functions that read the key from the plant's parameters (their last entry) and call the
-# model through one objmode block: the same compiled code serves every model, so the closed
-# loop over it is cached on disk like a built-in plant's, instead of compiling afresh in each
-# process around a model object baked in as a constant (15-25 s per process and per worker).
-# The registry holds the models weakly; each plant holds its own (Plant.model), so a model
-# lives as long as a plant that calls it, and a campaign that builds one per run does not
-# keep them all.
-_MODELS: weakref.WeakValueDictionary[int, PythonModel] = weakref.WeakValueDictionary()
-_NEXT_KEY = itertools.count(1)
+@lru_cache(maxsize=32)
+def _objmode_kernels(model: PythonModel) -> tuple[Any, ...]:
+    """Compiled kernels that hand the model's terms over through one objmode block each.
 
+    Cached per model object, so plants that share a model (a sweep over its factors) share
+    the kernels and with them the compiled closed loop.
+    """
+    n = model.n
+    size = n * n + 3 * n
 
-_KEY_OF: dict[int, int] = {}
+    @njit
+    def rhs(t, x, tau, params, xdot):
+        # NaN-filled: a model's evaluate that leaves an entry unwritten stops the run.
+        buf = np.full(size, np.nan)
+        with objmode():
+            model.evaluate(t, x, buf)
+        el_acceleration(t, x, tau, params, buf, n, xdot)
 
+    @njit
+    def inertia_kernel(p, params, out):
+        f = params[_F_D]
+        with objmode():
+            model.inertia_into(p, f, out)
 
-def _model_key(model: PythonModel) -> int:
-    """The model's key in this process, registered on first use."""
-    key = _KEY_OF.get(id(model))
-    if key is not None and _MODELS.get(key) is model:
-        return key
-    key = next(_NEXT_KEY)
-    _MODELS[key] = model
-    _KEY_OF[id(model)] = key
-    # By id (a model need not be hashable); forgotten with the model.
-    weakref.finalize(model, _KEY_OF.pop, id(model), None)
-    return key
+    @njit
+    def coriolis_kernel(p, v, params, out):
+        f = params[_F_V]
+        with objmode():
+            model.coriolis_into(p, v, f, out)
 
+    @njit
+    def gravity_kernel(p, params, out):
+        f = params[_F_G]
+        with objmode():
+            model.gravity_into(p, f, out)
 
-def _evaluate_model(key: float, t: float, x: np.ndarray, buf: np.ndarray) -> None:
-    _MODELS[int(key)].evaluate(t, x, buf)
-
-
-def _model_inertia(key: float, p: np.ndarray, f: float, out: np.ndarray) -> None:
-    _MODELS[int(key)].inertia_into(p, f, out)
-
-
-def _model_coriolis(key: float, p: np.ndarray, v: np.ndarray, f: float, out: np.ndarray) -> None:
-    _MODELS[int(key)].coriolis_into(p, v, f, out)
-
-
-def _model_gravity(key: float, p: np.ndarray, f: float, out: np.ndarray) -> None:
-    _MODELS[int(key)].gravity_into(p, f, out)
-
-
-@njit(cache=True)
-def objmode_rhs(t, x, tau, params, xdot):
-    """Right-hand side of an interpreted model's plant (its key is ``params[-1]``)."""
-    n = x.shape[0] // 2
-    # NaN-filled: a model's evaluate that leaves an entry unwritten stops the run.
-    buf = np.full(n * n + 3 * n, np.nan)
-    key = params[params.shape[0] - 1]
-    with objmode():
-        _evaluate_model(key, t, x, buf)
-    el_acceleration(t, x, tau, params, buf, n, xdot)
-
-
-@njit(cache=True)
-def objmode_inertia(p, params, out):
-    """D(p), scaled by the plant's inertia factor, of an interpreted model."""
-    f = params[_F_D]
-    key = params[params.shape[0] - 1]
-    with objmode():
-        _model_inertia(key, p, f, out)
-
-
-@njit(cache=True)
-def objmode_coriolis(p, v, params, out):
-    """V(p, v), scaled by the plant's Coriolis factor, of an interpreted model."""
-    f = params[_F_V]
-    key = params[params.shape[0] - 1]
-    with objmode():
-        _model_coriolis(key, p, v, f, out)
-
-
-@njit(cache=True)
-def objmode_gravity(p, params, out):
-    """G(p), scaled by the plant's gravity factor, of an interpreted model."""
-    f = params[_F_G]
-    key = params[params.shape[0] - 1]
-    with objmode():
-        _model_gravity(key, p, f, out)
-
-
-_OBJMODE_KERNELS = (objmode_rhs, objmode_inertia, objmode_coriolis, objmode_gravity)
+    return rhs, inertia_kernel, coriolis_kernel, gravity_kernel
 
 
 @lru_cache(maxsize=32)
-def _function_model(
+def _function_model_kernels(
     inertia: Any, coriolis: Any, gravity: Any, disturbance: Any, n: int, name: str, form: str
-) -> FunctionModel:
-    # One model, and so one key, per set of functions: plants that share them (a sweep over
-    # their factors) are the same model.
-    return FunctionModel(n, inertia, coriolis, gravity, disturbance, name, form)
+) -> tuple[Any, ...]:
+    model = FunctionModel(n, inertia, coriolis, gravity, disturbance, name, form)
+    return _objmode_kernels(model)
 
 
 # --- validation -------------------------------------------------------------------------------
@@ -775,11 +723,8 @@ def _assemble(
     coordinate_units: Sequence[str] | None,
     actuator_units: Sequence[str] | None,
     metadata: dict | None,
-    model: PythonModel | None = None,
 ) -> Plant:
     rhs, inertia_kernel, coriolis_kernel, gravity_kernel = kernels
-    # An interpreted model's kernels find it by the key after the disturbance's parameters.
-    key = [] if model is None else [float(_model_key(model))]
     coords = tuple(coordinates) if coordinates else tuple(f"q{i + 1}" for i in range(n))
     units = tuple(coordinate_units) if coordinate_units else ("1",) * n
     forces = tuple(actuator_units) if actuator_units else ("1",) * n
@@ -809,17 +754,16 @@ def _assemble(
         inertia=inertia_kernel,
         coriolis=coriolis_kernel,
         gravity=gravity_kernel,
-        model=model,
     )
     meta = dict(metadata or {})
     no_disturbance = sinusoidal_disturbance(n)
     nominal = Plant(
-        params=np.concatenate([[1.0, 1.0, 1.0, 0.0], no_disturbance, key]),
+        params=np.concatenate([[1.0, 1.0, 1.0, 0.0], no_disturbance]),
         metadata={**meta, "factors": [1.0, 1.0, 1.0]},
         **common,
     )
     plant = Plant(
-        params=np.concatenate([[*factors, 1.0], disturbance, key]),
+        params=np.concatenate([[*factors, 1.0], disturbance]),
         nominal=nominal,
         metadata={**meta, "factors": list(factors)},
         **common,
@@ -948,13 +892,11 @@ def el_plant(
     D0, _, _ = check_el_terms(*terms, n, disturbance=disturbance is not None)
     if compiled:
         kernels = _compiled_kernels(inertia, coriolis, gravity, disturbance, n, form)
-        model = None
     else:
-        kernels = _OBJMODE_KERNELS
-        model = _function_model(inertia, coriolis, gravity, disturbance, n, name, form)
+        kernels = _function_model_kernels(inertia, coriolis, gravity, disturbance, n, name, form)
     meta = {"compiled": bool(compiled), "form": form, **(metadata or {})}
     return _assemble(name, n, kernels, p0, v0, D0, (mass_factor, coriolis_factor, gravity_factor),
-                     dist, coordinates, coordinate_units, actuator_units, meta, model)  # fmt: skip
+                     dist, coordinates, coordinate_units, actuator_units, meta)  # fmt: skip
 
 
 def model_plant(
@@ -1001,6 +943,6 @@ def model_plant(
         ) from exc
     D0, _, _ = check_el_terms(*terms, n, disturbance=model.has_disturbance)
     meta = {"compiled": False, **(metadata or {})}
-    return _assemble(model.name, n, _OBJMODE_KERNELS, p0, v0, D0,
+    return _assemble(model.name, n, _objmode_kernels(model), p0, v0, D0,
                      (mass_factor, coriolis_factor, gravity_factor), dist, coordinates,
-                     coordinate_units, actuator_units, meta, model)  # fmt: skip
+                     coordinate_units, actuator_units, meta)  # fmt: skip
