@@ -177,18 +177,22 @@ def test_a_model_that_fails_along_the_reference_makes_the_sliding_modes_rows(
         {"plant.module": str(module), "plant.gravity": "rail", "simulation.horizon": 1.0,
          "reference.amplitude": [0.5, 0.3]},
     )  # fmt: skip
-    result = compare(sc, ["pid", "sliding_mode_sat", "sliding_mode_sign"])
-    status = {r.name: r.status for r in result.runs}
-    for name in ("sliding_mode_sat", "sliding_mode_sign"):
-        assert status[name].startswith("not built: baselines.sliding_mode.switching_gain: its rule")
-        assert why in status[name]
-    # The PID runs (and meets the rail itself, at about 0.48 s: a row of its own).
-    assert status["pid"].startswith("stopped at t = 0.4"), status["pid"]
-    # A comparison without a sliding mode does not evaluate the rule at all.
     from eltrack.compare import comparison_scenarios
 
+    _, _, built = comparison_scenarios(sc, ["pid", "sliding_mode_sat", "sliding_mode_sign"])
+    for name in ("sliding_mode_sat", "sliding_mode_sign"):
+        assert str(built[name]).startswith("baselines.sliding_mode.switching_gain: its rule")
+        assert why in str(built[name])
+    assert not isinstance(built["pid"], Exception)
+    # A comparison without a sliding mode does not evaluate the rule at all.
     _, filled, _ = comparison_scenarios(sc, ["pid"])
     assert filled["sliding_mode"] == ["Lambda", "K"]
+    if gravity == "raises":
+        # Run once: the sliding modes are rows that say so, the PID runs (and meets the rail
+        # itself, at about 0.48 s: a row of its own).
+        status = {r.name: r.status for r in compare(sc, ["pid", "sliding_mode_sat"]).runs}
+        assert status["sliding_mode_sat"] == f"not built: {built['sliding_mode_sat']}"
+        assert status["pid"].startswith("stopped at t = 0.4"), status["pid"]
 
 
 @pytest.mark.parametrize(
