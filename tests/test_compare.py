@@ -334,6 +334,13 @@ def test_cli_sweep(tmp_path):
     result = runner.invoke(app, args)
     assert result.exit_code == 0, _text(result)
     assert (out / "sweep.csv").is_file() and (out / "sweep.png").is_file()
+    assert "and the sweep figure" in " ".join(_text(result).split())
+    # Every run stopped at its initial state: nothing to draw, and the earlier figure goes.
+    args = ["sweep", "paper_usv", "--param", "controller.lambda_tau_init", "--values", "1e6,2e6",
+            "--out", str(out), "--set", "simulation.horizon=1.0"]  # fmt: skip
+    result = runner.invoke(app, args)
+    assert "no figure (no run has a sample to draw)" in " ".join(_text(result).split())
+    assert not (out / "sweep.png").exists() and not (out / "sweep.svg").exists()
     for bad_args, message in (
         (["--param", "controller.sigma", "--values", "-1"], "controller.sigma"),
         (["--param", "controller.nope", "--values", "1"], "controller.nope: unknown key"),

@@ -393,10 +393,13 @@ def sweep(
         result, stop = kept_on_interrupt(run_sweep, sc, param, parsed, progress=update)
         progress.update(task, description="writing results")
         with _writing(folder):
-            result.write(folder)
+            written = result.write(folder)
     console.print(result.table())
+    drew = any(p.name == "sweep.png" for p in written)
+    figure = "the sweep figure" if drew else "no figure (no run has a sample to draw)"
     console.print(
-        f"wrote {escape(str(folder))}/sweep.csv, sweep.md and sweep figure", highlight=False
+        f"wrote {escape(str(folder))}/sweep.csv, sweep.md, sweep.json and {figure}",
+        highlight=False,
     )
     if stop is not None:
         raise _interrupted(str(stop), "the files above hold the values run so far")

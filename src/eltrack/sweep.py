@@ -330,9 +330,16 @@ class Sweep:
                 out / "sweep.json",
             ),
         ]  # fmt: skip
-        if figures and any(pt.dataset is not None for pt in self.points):
+        # A point with a sample to draw: runs that all stopped at their initial state give
+        # an empty axis, and an earlier sweep's figure must not stand beside these tables.
+        if figures and any(
+            pt.dataset is not None and pt.dataset.sizes["time"] for pt in self.points
+        ):
             fig, _ = self.plot()
             paths += save_figure(fig, out, "sweep")
+        elif figures:
+            for ext in ("png", "svg"):
+                (out / f"sweep.{ext}").unlink(missing_ok=True)
         return paths
 
 
