@@ -20,7 +20,7 @@ import xarray as xr
 
 from .atomic import atomic_path
 from .controllers.base import OK
-from .plots import PAPER_FIGURES, save_figure, subplots
+from .plots import PAPER_FIGURES, remove_figure, save_figure, subplots
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -382,9 +382,8 @@ def write_report(
         written.append("figures")
     else:
         # Not left from an earlier session of this folder beside a summary that says none.
-        for name in ("metrics", "sensitivity"):
-            for ext in ("png", "svg"):
-                (folder / f"{name}.{ext}").unlink(missing_ok=True)
+        remove_figure(folder, "metrics")
+        remove_figure(folder, "sensitivity")
     if worst is None:
         return written
     if data is not None:

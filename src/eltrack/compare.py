@@ -46,7 +46,7 @@ from .experiment import run_scenario
 from .interrupts import Interrupted, kept_on_interrupt
 from .metrics import METRIC_NAMES, compute_metrics, write_json
 from .plants.base import Plant
-from .plots import save_figure, subplots
+from .plots import remove_figure, save_figure, subplots
 from .references import Reference
 from .result import component_units
 from .scenario import (
@@ -559,11 +559,9 @@ class Comparison:
             fig, _ = self.plot_forces()
             paths += save_figure(fig, out, "comparison_forces")
         elif figures:
-            # Nothing to draw (no run has a sample): an earlier comparison's figures in this
-            # folder must not stand beside these tables.
-            for name in ("comparison_z1", "comparison_forces"):
-                for ext in ("png", "svg"):
-                    (out / f"{name}.{ext}").unlink(missing_ok=True)
+            # Nothing to draw (no run has a sample).
+            remove_figure(out, "comparison_z1")
+            remove_figure(out, "comparison_forces")
         return paths
 
 

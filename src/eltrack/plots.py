@@ -31,6 +31,7 @@ __all__ = [
     "plot_lambda",
     "plot_weight_norm",
     "plot_tracking_error",
+    "remove_figure",
     "save_figure",
     "save_paper_figures",
     "stop_note",
@@ -289,6 +290,13 @@ def save_figure(
     return paths
 
 
+def remove_figure(folder: str | Path, name: str, formats: tuple[str, ...] = ("png", "svg")) -> None:
+    """Remove ``folder/name.<format>``: a figure this result does not have must not be left
+    from an earlier one in the same folder, beside files that do not match it."""
+    for fmt in formats:
+        (Path(folder) / f"{name}.{fmt}").unlink(missing_ok=True)
+
+
 def thin(ds: xr.Dataset, max_points: int = 10_001) -> xr.Dataset:
     """Every k-th sample, k chosen so that at most ``max_points`` remain, the last one kept.
 
@@ -338,7 +346,6 @@ def save_paper_figures(
             written += save_figure(fig, folder, name)
         else:
             # A figure this result cannot have (a baseline has no Ĉ; a run stopped at t = 0
-            # has no series) must not be left from an earlier run in the same folder.
-            for ext in ("png", "svg"):
-                (Path(folder) / f"{name}.{ext}").unlink(missing_ok=True)
+            # has no series).
+            remove_figure(folder, name)
     return written

@@ -28,7 +28,7 @@ from rich.table import Table
 from .experiment import run_scenario
 from .interrupts import Interrupted, kept_on_interrupt
 from .metrics import METRIC_NAMES, compute_metrics, write_json
-from .plots import save_figure, subplots
+from .plots import remove_figure, save_figure, subplots
 from .scenario import RanbControllerConfig, Scenario, ScenarioError
 from .tables import format_value, rich_table, to_csv, to_markdown, write_text
 
@@ -338,8 +338,7 @@ class Sweep:
             fig, _ = self.plot()
             paths += save_figure(fig, out, "sweep")
         elif figures:
-            for ext in ("png", "svg"):
-                (out / f"sweep.{ext}").unlink(missing_ok=True)
+            remove_figure(out, "sweep")
         return paths
 
 
