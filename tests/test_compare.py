@@ -224,7 +224,8 @@ def test_a_narrow_terminal_gets_the_table_without_the_per_actuator_columns(compa
 def test_the_terminal_table_keeps_names_whole_on_a_narrow_terminal():
     from rich.console import Console
 
-    from eltrack.tables import rich_table, short_status
+    from eltrack.result import short_status
+    from eltrack.tables import rich_table
 
     names = ["ranb_no_adapt", "ranb_no_network", "ranb_no_psi", "adaptive_backstepping"]
     stop = "stopped at t = 0 s: loop gain |f| >= 1 (value 1.64) in the first RK4 step (to t = 1 s)"

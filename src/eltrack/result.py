@@ -14,6 +14,7 @@ accumulators of the kernel, and, when built from a scenario, the scenario as TOM
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -23,6 +24,7 @@ from .atomic import atomic_path
 from .controllers.base import (
     INTERRUPTED,
     LOOP_GAIN,
+    MODEL_RAISED,
     MONITORS,
     NONFINITE_CONTROL,
     NONFINITE_STATE,
@@ -38,7 +40,14 @@ if TYPE_CHECKING:
     from .sim.closed_loop import AuxLayout
     from .sim.simulate import RawRun
 
-__all__ = ["component_units", "make_dataset", "save_dataset", "load_dataset", "status_text"]
+__all__ = [
+    "component_units",
+    "make_dataset",
+    "save_dataset",
+    "load_dataset",
+    "short_status",
+    "status_text",
+]
 
 
 def status_text(
@@ -66,7 +75,7 @@ def status_text(
         return f"{when}: {what}"
     if error:
         # A model's raise says where in the run it came: "a model raised between t = ...".
-        sep = " " if error.startswith("between t = ") else ": "
+        sep = " " if code == MODEL_RAISED else ": "
         return f"{when}: {what}{sep}{error}"
     text = f"{when}: {what} (value {fault_value:.6g})"
     if k_done is None or dt is None or code not in STOPS_IN_THE_LOOP:
@@ -79,6 +88,12 @@ def status_text(
         # at any dt); the step's size is in the text for the reader to weigh.
         return f"{text} in the first RK4 step (to t = {dt:.10g} s); the initial state passes"
     return f"{text} in the RK4 step to t = {k_done * dt:.10g} s"
+
+
+def short_status(status: str) -> str:
+    """:func:`status_text` for a terminal's table: when and why, without the offending value
+    and the where (``stopped at t = 0 s: loop gain |f| >= 1``); the files keep the whole."""
+    return re.split(r" \(value | between t = ", status, maxsplit=1)[0]
 
 
 STOPS_IN_THE_LOOP = (SINGULAR_C2, LOOP_GAIN, NONFINITE_STATE, NONFINITE_CONTROL)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -19,12 +18,12 @@ from typing import Any
 from rich.table import Table
 
 from .atomic import atomic_path
+from .result import short_status
 
 __all__ = [
     "flatten_row",
     "format_value",
     "rich_table",
-    "short_status",
     "to_csv",
     "to_markdown",
     "write_text",
@@ -117,7 +116,8 @@ def rich_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], title: st
     """The same table for the terminal."""
     table = Table(title=title, show_header=True, header_style="bold")
     cells = [
-        [short_status(row.get(c)) if c == "status" else format_value(row.get(c), digits)
+        [short_status(format_value(row.get(c), digits)) if c == "status"
+         else format_value(row.get(c), digits)
          for c in columns]
         for row in rows
     ]  # fmt: skip
@@ -132,13 +132,6 @@ def rich_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], title: st
     for row in cells:
         table.add_row(*row)
     return table
-
-
-def short_status(status: Any) -> str:
-    """A run's status for a terminal's table: when and why, without the offending value and
-    the where (``stopped at t = 0 s: loop gain |f| >= 1``); the files keep the whole text."""
-    text = format_value(status, 4)
-    return re.split(r" \(value | between t = ", text, maxsplit=1)[0]
 
 
 def write_text(path: str | Path, text: str) -> Path:
