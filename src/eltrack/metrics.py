@@ -127,7 +127,6 @@ def metrics_from_accumulators(
     for j, name in enumerate(MONITORS):
         if name in ("adapting",):
             continue
-
         key = {"loop_gain": "loop_gain_max"}.get(name)
         if key is not None:
             out[key] = seen(mon_max[j])

@@ -50,8 +50,9 @@ def _step_template(t, dt, p, v, R, C, state, work, rates, ref, tau, out):
     # The estimates advance only if every one stays finite: a step that would leave one
     # infinite stops here, as the simulator's does, with the estimates as they were.
     for i in range(NC):
-        if not np.isfinite(state[i] + dt * rates[i]):
-            out[out.shape[0] - 1] = state[i] + dt * rates[i]
+        after = state[i] + dt * rates[i]
+        if not np.isfinite(after):
+            out[out.shape[0] - 1] = after
             return NONFINITE_STATE
     for i in range(NC):
         state[i] += dt * rates[i]
