@@ -636,9 +636,8 @@ def test_a_model_that_raises_is_a_row_of_its_own(tmp_path, monkeypatch):
         row = serial.sel(run=i)
         assert str(row["status"].values) == alone.attrs["status"]
         assert float(row["rms_z1"]) == compute_metrics(alone)["rms_z1"]
-    assert "kept up to the first): RuntimeError: theta beyond the table" in str(
-        serial["status"].values[1]
-    )
+    assert "a model raised in the RK4 step to t = " in str(serial["status"].values[1])
+    assert ": RuntimeError: theta beyond the table" in str(serial["status"].values[1])
     assert 0.0 < float(serial["stop_time"].values[1]) < 3.0
 
 

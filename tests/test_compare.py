@@ -237,6 +237,10 @@ def test_the_terminal_table_keeps_names_whole_on_a_narrow_terminal():
     assert short_status(stop) == "stopped at t = 0 s: loop gain |f| >= 1"
     raised = "stopped at t = 1 s: a model raised between t = 1 s and 2 s (the run ...): E: x"
     assert short_status(raised) == "stopped at t = 1 s: a model raised"
+    raised = "stopped at t = 1 s: a model raised in the RK4 step to t = 1.001 s: E: x"
+    assert short_status(raised) == "stopped at t = 1 s: a model raised"
+    raised = "stopped at t = 0 s: a model raised at the initial state: E: x"
+    assert short_status(raised) == "stopped at t = 0 s: a model raised"
     assert short_status("ok") == "ok"
 
 

@@ -270,19 +270,22 @@ def test_a_model_that_raises_keeps_the_run_before_it():
     calls.update(n=0)
     whole = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
     assert whole.attrs["status"] == "ok"
+    # Four calls of the model per RK4 step (one per stage), and one per stretch of steps.
+    assert calls["n"] == 4 * 2000 + 51
     calls.update(n=0, limit=int(0.6 * calls["n"]))
     cut = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
     assert cut.attrs["status_code"] == MODEL_RAISED
-    assert "RuntimeError: gravity table ends" in cut.attrs["status"]
-    # When: the stretch in which it raised, from the last sample kept to the stretch's end.
+    # It stops in the step in which the model raised, 60 % of the way.
     stop = cut.attrs["stop_time"]
-    stretch = f"between t = {stop:.10g} s and {stop + 2.0 / 50:.10g} s (the run is kept up to"
-    assert f"stopped at t = {stop:.10g} s: a model raised {stretch}" in cut.attrs["status"]
-    # Kept: every sample before the stretch of steps in which it raised (a fiftieth of the
-    # run), the last step before it included (a stop keeps its last moment), bit for bit.
-    assert 1.0 < cut.attrs["stop_time"] < 1.3 and cut.time.values[-1] == cut.attrs["stop_time"]
+    assert 1.15 < stop < 1.25 and stop == cut.time.values[-1]
+    assert cut.attrs["status"] == (
+        f"stopped at t = {stop:.10g} s: a model raised in the RK4 step to t = "
+        f"{stop + 1e-3:.10g} s: RuntimeError: gravity table ends at r = 0.9 m"
+    )
+    # Kept: every sample before the step in which it raised, the last step before it
+    # included (a stop keeps its last moment), bit for bit.
     kept = whole.sel(time=cut.time[:-1])
-    last = every.isel(time=round(cut.attrs["stop_time"] / 1e-3))
+    last = every.isel(time=round(stop / 1e-3))
     for name in ("p", "v", "tau", "C2_hat", "W_hat"):
         np.testing.assert_array_equal(cut[name].values[:-1], kept[name].values)
         np.testing.assert_array_equal(cut[name].values[-1], last[name].values)

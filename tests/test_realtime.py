@@ -114,27 +114,62 @@ def _polar_arm(scale: float):
 
 
 def test_each_numpy_model_steps_with_its_own_computed_torque():
-    # Computed torque over a user's numpy model: its kernel calls the model's run-time
-    # wrappers, so the stepper over it must not share a cached compile with another model's.
+    # Computed torque over a user's numpy model: one compiled (and disk-cached) kernel serves
+    # every such model, each run finding its own model by the key in its parameters.
     from eltrack import computed_torque_controller, el_plant, sinusoid_reference
     from eltrack.specialize import cacheable
 
     reference = sinusoid_reference(offset=[0.3, 0.8], amplitude=[0.5, 0.2],
                                    angular_frequency=[0.7, 1.1])  # fmt: skip
     plant = el_plant(*_polar_arm(1.0), initial_position=[0.3, 0.8])
-    p, v = np.array([0.7, 0.8]), np.zeros(2)
-    forces = []
+    p, v = np.array([0.7, 0.8]), np.array([0.1, -0.2])
+    kernels = set()
     for scale in (10.0, 1.0):
-        model = el_plant(*_polar_arm(scale), initial_position=[0.3, 0.8])
+        inertia, coriolis, gravity = _polar_arm(scale)
+        model = el_plant(inertia, coriolis, gravity, initial_position=[0.3, 0.8])
         controller = computed_torque_controller(plant, model=model)
-        assert not cacheable((controller.kernel,))
-        _, tau, _, _ = controller.evaluate(
-            1.0, p, v, np.concatenate(reference(1.0)), controller.initial_state
-        )
+        assert cacheable((controller.kernel,))
+        kernels.add(controller.kernel)
+        pd, vd, ad = reference(1.0)
+        _, tau, _, _ = controller.evaluate(1.0, p, v, np.concatenate([pd, vd, ad]),
+                                           controller.initial_state)  # fmt: skip
         stepped = ControllerStepper(controller, reference, dt=1e-3).step(1.0, p, v)
         np.testing.assert_array_equal(stepped, tau)
-        forces.append(tau)
-    assert not np.allclose(forces[0], forces[1])
+        # The law of this model, in numpy: D (a_d - Kp e - Kd e') + V v + G.
+        Kp, Kd = np.array(controller.metadata["Kp"]), np.array(controller.metadata["Kd"])
+        a = ad - Kp @ (p - pd) - Kd @ (v - vd)
+        expected = inertia(p) @ a + coriolis(p, v) @ v + gravity(p)
+        np.testing.assert_allclose(tau, expected, rtol=1e-13)
+    assert len(kernels) == 1
+
+
+def test_a_numpy_model_that_raises_inside_the_law_stops_the_step_with_its_error():
+    from eltrack import computed_torque_controller, el_plant, sinusoid_reference
+
+    reference = sinusoid_reference(offset=[0.3, 0.8], amplitude=[0.5, 0.2],
+                                   angular_frequency=[0.7, 1.1])  # fmt: skip
+    inertia, coriolis, gravity = _polar_arm(1.0)
+
+    def bounded_gravity(p):
+        if p[0] > 1.0:
+            raise RuntimeError(f"no gravity table beyond 1 rad ({p[0]:.2f})")
+        return gravity(p)
+
+    model = el_plant(inertia, coriolis, bounded_gravity, initial_position=[0.3, 0.8])
+    controller = computed_torque_controller(model)
+    stepper = ControllerStepper(controller, reference, dt=1e-3)
+    stepper.step(1.0, np.array([0.7, 0.8]), np.zeros(2))
+    before = stepper.state
+    message = r"t = 1.001 s: a model raised: RuntimeError: no gravity table beyond 1 rad \(1.20\)"
+    with pytest.raises(ControllerStoppedError, match=message) as info:
+        stepper.step(1.001, np.array([1.2, 0.8]), np.zeros(2))
+    assert isinstance(info.value.__cause__, RuntimeError)
+    np.testing.assert_array_equal(stepper.state, before)
+    # The same model evaluated from Python raises the model's own exception.
+    with pytest.raises(RuntimeError, match="no gravity table beyond 1 rad"):
+        model.el_matrices(np.array([1.2, 0.8]), np.zeros(2))
+    with pytest.raises(RuntimeError, match="no gravity table beyond 1 rad"):
+        model.derivative(0.0, [1.2, 0.8, 0.0, 0.0], np.zeros(2))
 
 
 def test_the_state_is_set_by_value_and_checked_and_reset_starts_again(controller, reference):

@@ -18,7 +18,15 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from .controllers.base import NONFINITE_CONTROL, NONFINITE_STATE, OK, STATUS_MESSAGES, Controller
+from .controllers.base import (
+    MODEL_RAISED,
+    NONFINITE_CONTROL,
+    NONFINITE_STATE,
+    OK,
+    STATUS_MESSAGES,
+    Controller,
+)
+from .plants import bridge
 from .plants.base import vector
 from .references import Reference
 from .sim.borrow import borrow
@@ -221,6 +229,7 @@ class ControllerStepper:
         for name, arr in (("p", p), ("v", v)):
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name} is not finite: {arr}")
+        position = bridge.mark()
         status = self._fn(
             float(t),
             self.dt,
@@ -235,6 +244,15 @@ class ControllerStepper:
             self._tau,
             self._out,
         )
+        raised = bridge.raised_since(position)
+        if raised:
+            # A Python model inside the law (computed torque over a numpy model) raised: its
+            # NaN stopped the step; the error is the model's.
+            exc = raised[0].exception
+            what = STATUS_MESSAGES[MODEL_RAISED]
+            raise ControllerStoppedError(
+                f"t = {t:g} s: {what}: {type(exc).__name__}: {exc}"
+            ) from exc
         if status != OK:
             what = STATUS_MESSAGES.get(int(status), f"status {status}")
             # The fault value of the law, or for a force that is not finite the force itself.

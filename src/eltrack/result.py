@@ -47,6 +47,7 @@ __all__ = [
     "load_dataset",
     "short_status",
     "status_text",
+    "step_location",
 ]
 
 
@@ -74,26 +75,40 @@ def status_text(
     if code == INTERRUPTED:
         return f"{when}: {what}"
     if error:
-        # A model's raise says where in the run it came: "a model raised between t = ...".
+        # A model's raise says where in the run it came: "a model raised in the RK4 step to
+        # t = ..." (a Python model) or "... between t = ..." (a compiled one's, which unwinds
+        # a stretch of steps).
         sep = " " if code == MODEL_RAISED else ": "
         return f"{when}: {what}{sep}{error}"
     text = f"{when}: {what} (value {fault_value:.6g})"
     if k_done is None or dt is None or code not in STOPS_IN_THE_LOOP:
         return text
-    if k_done == 0:
-        return f"{text} at the initial state"
     if k_done == 1:
         # Facts, not a guess: a step too large for the plant shows here, and so does a law
         # whose first forces and rates drive it out of its set within a step (the offset start
         # at any dt); the step's size is in the text for the reader to weigh.
-        return f"{text} in the first RK4 step (to t = {dt:.10g} s); the initial state passes"
-    return f"{text} in the RK4 step to t = {k_done * dt:.10g} s"
+        return f"{text} {step_location(k_done, dt)}; the initial state passes"
+    return f"{text} {step_location(k_done, dt)}"
+
+
+def step_location(k_done: int, dt: float) -> str:
+    """Where in the compiled loop a stop after ``k_done`` valid samples arose: "at the initial
+    state", "in the first RK4 step (to t = dt s)" or "in the RK4 step to t = ... s"."""
+    if k_done == 0:
+        return "at the initial state"
+    if k_done == 1:
+        return f"in the first RK4 step (to t = {dt:.10g} s)"
+    return f"in the RK4 step to t = {k_done * dt:.10g} s"
 
 
 def short_status(status: str) -> str:
     """:func:`status_text` for a terminal's table: when and why, without the offending value
     and the where (``stopped at t = 0 s: loop gain |f| >= 1``); the files keep the whole."""
-    return re.split(r" \(value | between t = ", status, maxsplit=1)[0]
+    return re.split(
+        r" \(value | between t = | in the RK4 step | in the first RK4 step | at the initial state",
+        status,
+        maxsplit=1,
+    )[0]
 
 
 STOPS_IN_THE_LOOP = (SINGULAR_C2, LOOP_GAIN, NONFINITE_STATE, NONFINITE_CONTROL)

@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from ..plants import bridge
+
 __all__ = [
     "Controller",
     "no_monitor",
@@ -50,8 +52,9 @@ SINGULAR_C2 = 1
 LOOP_GAIN = 2
 NONFINITE_STATE = 3
 NONFINITE_CONTROL = 4
-# Set outside the kernels: a plant's Python code (an objmode user model) raised. The run keeps
-# what came before the stretch of steps in which it did (eltrack.sim.simulate.run_loop).
+# Set outside the kernels: a plant's Python code raised. A Python model (eltrack.plants.bridge)
+# stops the run at the step in which it did; a compiled user model's exception unwinds the
+# kernel, and the run keeps what came before that stretch of steps (eltrack.sim.simulate).
 MODEL_RAISED = 5
 # Set outside the kernels too: a Ctrl-C stopped the run between two stretches of steps.
 INTERRUPTED = 6
@@ -167,6 +170,7 @@ class Controller:
         sdot = np.empty(self.state_size)
         out = np.empty(self.out_size)
         work = np.zeros(max(self.work_size, 1))
+        position = bridge.mark()
         status = self.kernel(
             float(t),
             np.ascontiguousarray(p, float),
@@ -179,6 +183,8 @@ class Controller:
             sdot,
             out,
         )
+        # A Python model's exception (computed torque over a numpy model), raised again.
+        bridge.raise_if_raised(position)
         self.monitor(np.ascontiguousarray(state, float), self.params, out)
         return int(status), tau, sdot, out
 

@@ -16,8 +16,8 @@ Kernels (all write into their last argument):
   used by model-based baselines and by the property tests.
 
 A kernel declared with numba's ``inline="always"`` is inlined into the compiled closed loop
-(the built-in ship, arm, references and controllers do this); a kernel that contains a
-``numba.objmode`` block cannot be, and stays a call (user plants through numpy or Pinocchio).
+(the built-in ship, arm, references and controllers do this); the kernels that call a Python
+model (user plants through numpy or Pinocchio, :mod:`eltrack.plants.bridge`) stay calls.
 """
 
 from __future__ import annotations
@@ -29,6 +29,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from . import bridge
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -240,7 +242,10 @@ class Plant:
         """Evaluate the equations of motion once (convenience for tests and users)."""
         xdot = np.empty(self.state_size)
         x = vector(x, self.state_size, "x")
+        position = bridge.mark()
         self.rhs(float(t), x, vector(tau, self.n, "tau"), self.params, xdot)
+        # A Python model's exception, raised again here (compiled code could not carry it).
+        bridge.raise_if_raised(position)
         return xdot
 
     def generalized(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -260,7 +265,9 @@ class Plant:
         G = np.empty(n)
         p = vector(p, n, "p")
         v = vector(v, n, "v")
+        position = bridge.mark()
         self.inertia(p, self.params, D)
         self.coriolis(p, v, self.params, V)
         self.gravity(p, self.params, G)
+        bridge.raise_if_raised(position)
         return D.reshape(n, n), V.reshape(n, n), G

@@ -48,12 +48,13 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
-from numba import carray, njit, objmode, types
+from numba import carray, njit, types
 from numba.core import cgutils
 from numba.core.dispatcher import Dispatcher
 from numba.extending import intrinsic
 
 from ..specialize import cacheable, specialize
+from . import bridge
 from .base import Plant, StateGroup, check_factors, real_array
 
 __all__ = [
@@ -545,51 +546,76 @@ class FunctionModel(PythonModel):
         return self._disturbance(t)
 
 
-@lru_cache(maxsize=32)
-def _objmode_kernels(model: PythonModel) -> tuple[Any, ...]:
-    """Compiled kernels that hand the model's terms over through one objmode block each.
-
-    Cached per model object, so plants that share a model (a sweep over its factors) share
-    the kernels and with them the compiled closed loop.
-    """
-    n = model.n
-    size = n * n + 3 * n
-
-    @njit
-    def rhs(t, x, tau, params, xdot):
-        # NaN-filled: a model's evaluate that leaves an entry unwritten stops the run.
-        buf = np.full(size, np.nan)
-        with objmode():
-            model.evaluate(t, x, buf)
-        el_acceleration(t, x, tau, params, buf, n, xdot)
-
-    @njit
-    def inertia_kernel(p, params, out):
-        f = params[_F_D]
-        with objmode():
-            model.inertia_into(p, f, out)
-
-    @njit
-    def coriolis_kernel(p, v, params, out):
-        f = params[_F_V]
-        with objmode():
-            model.coriolis_into(p, v, f, out)
-
-    @njit
-    def gravity_kernel(p, params, out):
-        f = params[_F_G]
-        with objmode():
-            model.gravity_into(p, f, out)
-
-    return rhs, inertia_kernel, coriolis_kernel, gravity_kernel
+@njit(inline="always")
+def _contiguous(a):
+    # The callback reads plain memory: a slice of a work array is copied first.
+    c = np.empty(a.shape[0])
+    for i in range(a.shape[0]):
+        c[i] = a[i]
+    return c
 
 
-@lru_cache(maxsize=32)
-def _function_model_kernels(
-    inertia: Any, coriolis: Any, gravity: Any, disturbance: Any, n: int, name: str, form: str
-) -> tuple[Any, ...]:
-    model = FunctionModel(n, inertia, coriolis, gravity, disturbance, name, form)
-    return _objmode_kernels(model)
+@njit(inline="always")
+def _nan_unless(ok, out):
+    # A model that raised gave nothing: NaN stops the run at this step, as a non-finite
+    # force or state does, and the simulator names the exception (eltrack.plants.bridge).
+    if ok != 0:
+        for i in range(out.shape[0]):
+            out[i] = np.nan
+
+
+@njit(cache=True)
+def python_model_rhs(t, x, tau, params, xdot):
+    """Right-hand side of a plant whose model is Python code (:mod:`.bridge`)."""
+    n = x.shape[0] // 2
+    # NaN-filled: a model's evaluate that leaves an entry unwritten stops the run.
+    buf = np.full(n * n + 3 * n, np.nan)
+    xc = _contiguous(x)
+    _nan_unless(bridge.call_model(params, bridge.EVALUATE, t, xc, xc, buf), buf)
+    el_acceleration(t, x, tau, params, buf, n, xdot)
+
+
+@njit(cache=True)
+def python_model_inertia(p, params, out):
+    """``f_D D(p)`` (flat) of a Python model."""
+    n = p.shape[0]
+    res = np.full(n * n, np.nan)
+    pc = _contiguous(p)
+    _nan_unless(bridge.call_model(params, bridge.INERTIA, params[_F_D], pc, pc, res), res)
+    for i in range(n * n):
+        out[i] = res[i]
+
+
+@njit(cache=True)
+def python_model_coriolis(p, v, params, out):
+    """``f_V V(p, v)`` (flat) of a Python model."""
+    n = p.shape[0]
+    res = np.full(n * n, np.nan)
+    pc = _contiguous(p)
+    vc = _contiguous(v)
+    _nan_unless(bridge.call_model(params, bridge.CORIOLIS, params[_F_V], pc, vc, res), res)
+    for i in range(n * n):
+        out[i] = res[i]
+
+
+@njit(cache=True)
+def python_model_gravity(p, params, out):
+    """``f_G G(p)`` of a Python model."""
+    n = p.shape[0]
+    res = np.full(n, np.nan)
+    pc = _contiguous(p)
+    _nan_unless(bridge.call_model(params, bridge.GRAVITY, params[_F_G], pc, pc, res), res)
+    for i in range(n):
+        out[i] = res[i]
+
+
+# One set of compiled kernels for every Python model: each plant's parameters say which model.
+_PYTHON_MODEL_KERNELS = (
+    python_model_rhs,
+    python_model_inertia,
+    python_model_coriolis,
+    python_model_gravity,
+)
 
 
 # --- validation -------------------------------------------------------------------------------
@@ -723,7 +749,9 @@ def _assemble(
     coordinate_units: Sequence[str] | None,
     actuator_units: Sequence[str] | None,
     metadata: dict | None,
+    model: PythonModel | None = None,
 ) -> Plant:
+    """The plant and its nominal twin; ``model``: a Python model, called through the bridge."""
     rhs, inertia_kernel, coriolis_kernel, gravity_kernel = kernels
     coords = tuple(coordinates) if coordinates else tuple(f"q{i + 1}" for i in range(n))
     units = tuple(coordinate_units) if coordinate_units else ("1",) * n
@@ -757,17 +785,26 @@ def _assemble(
     )
     meta = dict(metadata or {})
     no_disturbance = sinusoidal_disturbance(n)
-    nominal = Plant(
-        params=np.concatenate([[1.0, 1.0, 1.0, 0.0], no_disturbance]),
-        metadata={**meta, "factors": [1.0, 1.0, 1.0]},
-        **common,
-    )
-    plant = Plant(
-        params=np.concatenate([[*factors, 1.0], disturbance]),
-        nominal=nominal,
-        metadata={**meta, "factors": list(factors)},
-        **common,
-    )
+    key = None if model is None else bridge.register(model)
+    tail = [] if key is None else bridge.parameters(key)
+    try:
+        nominal = Plant(
+            params=np.concatenate([[1.0, 1.0, 1.0, 0.0], no_disturbance, tail]),
+            metadata={**meta, "factors": [1.0, 1.0, 1.0]},
+            **common,
+        )
+        plant = Plant(
+            params=np.concatenate([[*factors, 1.0], disturbance, tail]),
+            nominal=nominal,
+            metadata={**meta, "factors": list(factors)},
+            **common,
+        )
+    except BaseException:
+        if key is not None:
+            bridge.unregister(key)
+        raise
+    if key is not None:
+        bridge.release_with(key, plant, nominal)
     # Evaluate the right-hand side once: compiles the kernel (numba errors surface here, not
     # deep inside the closed loop) and catches a model that fails on the way from D to v'.
     try:
@@ -892,11 +929,13 @@ def el_plant(
     D0, _, _ = check_el_terms(*terms, n, disturbance=disturbance is not None)
     if compiled:
         kernels = _compiled_kernels(inertia, coriolis, gravity, disturbance, n, form)
+        model = None
     else:
-        kernels = _function_model_kernels(inertia, coriolis, gravity, disturbance, n, name, form)
+        kernels = _PYTHON_MODEL_KERNELS
+        model = FunctionModel(n, inertia, coriolis, gravity, disturbance, name, form)
     meta = {"compiled": bool(compiled), "form": form, **(metadata or {})}
     return _assemble(name, n, kernels, p0, v0, D0, (mass_factor, coriolis_factor, gravity_factor),
-                     dist, coordinates, coordinate_units, actuator_units, meta)  # fmt: skip
+                     dist, coordinates, coordinate_units, actuator_units, meta, model)  # fmt: skip
 
 
 def model_plant(
@@ -943,6 +982,6 @@ def model_plant(
         ) from exc
     D0, _, _ = check_el_terms(*terms, n, disturbance=model.has_disturbance)
     meta = {"compiled": False, **(metadata or {})}
-    return _assemble(model.name, n, _objmode_kernels(model), p0, v0, D0,
+    return _assemble(model.name, n, _PYTHON_MODEL_KERNELS, p0, v0, D0,
                      (mass_factor, coriolis_factor, gravity_factor), dist, coordinates,
-                     coordinate_units, actuator_units, meta)  # fmt: skip
+                     coordinate_units, actuator_units, meta, model)  # fmt: skip

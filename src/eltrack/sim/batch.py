@@ -35,6 +35,7 @@ from numba import njit, prange
 from numba.core.caching import NullCache
 
 from ..controllers.base import OK, Controller
+from ..plants import bridge
 from ..plants.base import Plant
 from ..references import Reference
 from ..specialize import specialize
@@ -550,6 +551,7 @@ def simulate_batch(
     for members in groups.values():
         loop = loops[members[0]]
         comps = [runs[i] for i in members]
+        position = bridge.mark()
         try:
             out, timing = run_batch(
                 loop,
@@ -570,6 +572,12 @@ def simulate_batch(
             # its own (MODEL_RAISED, when and the exception in `error`, its samples before the
             # stretch in which it did) and the others are kept, bit for bit the same.
             out, timing = _one_by_one(loop, comps, dt, n_steps, record_every, late_start)
+        else:
+            if bridge.raised_since(position, this_thread=False):
+                # A Python model raised in one of the runs (or in another thread's call at the
+                # same time): its run stopped, but the journal cannot say which one it was.
+                # Alone, each run's raise is its own.
+                out, timing = _one_by_one(loop, comps, dt, n_steps, record_every, late_start)
         for i, res in zip(members, out, strict=True):
             res.late_start_requested = float(late_start)
             results[i] = res

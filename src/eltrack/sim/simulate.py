@@ -11,9 +11,10 @@ import xarray as xr
 
 from ..controllers.base import INTERRUPTED, MODEL_RAISED, OK, Controller
 from ..interrupts import Interrupted, stop_requests
+from ..plants import bridge
 from ..plants.base import Plant
 from ..references import Reference
-from ..result import make_dataset
+from ..result import make_dataset, step_location
 from .closed_loop import ClosedLoop, build_closed_loop, new_accumulators
 
 __all__ = [
@@ -169,6 +170,7 @@ def run_loop(
             spare = (k - 1) // record_every + 1
             kept = rec_y[spare].copy(), rec_aux[spare].copy()
             start = _time.perf_counter()
+            position = bridge.mark()
             try:
                 status, k_next = loop.advance(
                     y, k, k_stop, n_steps, dt, record_every, t_late, args, work, rec_y,
@@ -188,6 +190,14 @@ def run_loop(
                 break
             wall += _time.perf_counter() - start
             k = k_next
+            raised = bridge.raised_since(position)
+            if raised:
+                # A Python model raised: its call gave NaN, which stopped the run at that step
+                # (the samples before it are kept); the status names the exception instead.
+                status = MODEL_RAISED
+                exc = raised[0].exception
+                error = f"{step_location(k, dt)}: {type(exc).__name__}: {exc}"
+                break
             if progress is not None:
                 progress(k / total)
             if status != OK:

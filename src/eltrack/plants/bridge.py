@@ -1,0 +1,213 @@
+"""Calls from compiled kernels into a model written in Python, through one C callback.
+
+A plant whose terms are computed by the interpreter (plain numpy functions, a rigid-body
+library) is still simulated by the compiled closed loop: its kernels call one C function
+pointer, a ``ctypes`` callback made once per process, which looks the model up by a key and
+evaluates it on views of the kernel's own arrays. Address and key travel in the plant's
+parameter vector (its last two entries), not as compile-time constants, so the kernels are
+ordinary module-level functions and the closed loop over any such model is compiled once and
+cached on disk like a built-in plant's. The callback takes the GIL for the call and releases
+it after; the kernels themselves run without it.
+
+A model that raises cannot unwind compiled code through a C frame: the callback returns a
+nonzero code, the kernel fills what it asked for with NaN (so the run stops at that step, as
+for any non-finite force or state), and the exception goes into a journal, with the thread
+that made the call. The simulator reads the journal after each compiled call (:func:`mark`,
+:func:`raised_since`) and turns a stop into "a model raised", with the exception.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import itertools
+import threading
+import weakref
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+__all__ = [
+    "CORIOLIS",
+    "EVALUATE",
+    "GRAVITY",
+    "INERTIA",
+    "ModelRaise",
+    "call_model",
+    "mark",
+    "parameters",
+    "raise_if_raised",
+    "raised_since",
+    "register",
+    "release_with",
+    "unregister",
+]
+
+# What the kernel asks for; the callback's first argument.
+EVALUATE, INERTIA, CORIOLIS, GRAVITY = range(4)
+
+_PROTOTYPE = ctypes.CFUNCTYPE(
+    ctypes.c_int,
+    ctypes.c_int64,  # what: EVALUATE, INERTIA, CORIOLIS or GRAVITY
+    ctypes.c_double,  # the model's key
+    ctypes.c_double,  # t (EVALUATE) or the view's uncertainty factor
+    ctypes.c_void_p,  # x (EVALUATE) or p
+    ctypes.c_void_p,  # v (CORIOLIS)
+    ctypes.c_void_p,  # buf (EVALUATE) or the view's output
+)
+
+
+@dataclass(frozen=True)
+class ModelRaise:
+    """One exception raised by a Python model inside a compiled call."""
+
+    seq: int
+    thread: int
+    exception: BaseException
+
+
+_models: dict[int, Any] = {}
+_keys = itertools.count(1)
+_journal: deque[ModelRaise] = deque(maxlen=256)
+_seq = itertools.count(1)
+_last = 0
+# Views of the kernels' buffers by (address, size). A kernel passes the same few buffers again
+# and again (numba's allocator reuses them), and building a view costs more than most models'
+# arithmetic; a view is only ever used during a call, while the kernel guarantees the memory.
+_views: dict[tuple[int, int], np.ndarray] = {}
+_MAX_VIEWS = 4096
+
+
+def _view(address: int, size: int) -> np.ndarray:
+    view = _views.get((address, size))
+    if view is None:
+        if len(_views) >= _MAX_VIEWS:
+            _views.clear()
+        view = np.ctypeslib.as_array((ctypes.c_double * size).from_address(address))
+        _views[(address, size)] = view
+    return view
+
+
+def _record(exc: BaseException) -> None:
+    global _last
+    _last = next(_seq)
+    _journal.append(ModelRaise(_last, threading.get_ident(), exc))
+
+
+def _dispatch(what: int, key: float, s: float, a: int, b: int, out: int) -> int:
+    # No exception may leave a ctypes callback (it would be printed and the call would return
+    # 0 as if it had worked): every one is recorded, and the kernel is told.
+    try:
+        model = _models.get(int(key))
+        if model is None:
+            raise RuntimeError(
+                f"the Python model of this plant (key {int(key)}) no longer exists: keep the "
+                "plant alive while its kernels run"
+            )
+        n = model.n
+        if what == EVALUATE:
+            model.evaluate(s, _view(a, 2 * n), _view(out, n * n + 3 * n))
+        elif what == INERTIA:
+            model.inertia_into(_view(a, n), s, _view(out, n * n))
+        elif what == CORIOLIS:
+            model.coriolis_into(_view(a, n), _view(b, n), s, _view(out, n * n))
+        elif what == GRAVITY:
+            model.gravity_into(_view(a, n), s, _view(out, n))
+        else:  # pragma: no cover - the kernels pass the constants above
+            raise RuntimeError(f"unknown model call {what}")
+    except BaseException as exc:  # noqa: BLE001 - a user's model may raise anything
+        _record(exc)
+        return 1
+    return 0
+
+
+_CALLBACK = _PROTOTYPE(_dispatch)
+# A float64 holds the address exactly: user-space addresses have at most 48 bits.
+ADDRESS = float(ctypes.cast(_CALLBACK, ctypes.c_void_p).value)
+
+
+def register(model: Any) -> int:
+    """Register ``model`` for the callback; its key (see :func:`parameters`)."""
+    key = next(_keys)
+    _models[key] = model
+    return key
+
+
+def parameters(key: int) -> list[float]:
+    """The two entries a bridged plant's parameter vector ends with: address and key."""
+    return [ADDRESS, float(key)]
+
+
+def release_with(key: int, *owners: Any) -> None:
+    """Keep the model registered while any of ``owners`` (a plant, its nominal twin) lives."""
+    alive = [len(owners)]
+
+    def release() -> None:
+        alive[0] -= 1
+        if alive[0] == 0:
+            _models.pop(key, None)
+
+    for owner in owners:
+        weakref.finalize(owner, release)
+
+
+def unregister(key: int) -> None:
+    """Forget a model whose plant was never made."""
+    _models.pop(key, None)
+
+
+def mark() -> int:
+    """The journal's position now; pass it to :func:`raised_since` after a compiled call."""
+    return _last
+
+
+def raised_since(position: int, this_thread: bool = True) -> list[ModelRaise]:
+    """The models' exceptions recorded after ``position``: those raised in calls made from
+    this thread (a serial kernel runs its callbacks in the calling thread), or from any."""
+    if _last == position:
+        return []
+    me = threading.get_ident()
+    return [r for r in list(_journal) if r.seq > position and (not this_thread or r.thread == me)]
+
+
+def raise_if_raised(position: int) -> None:
+    """Raise again the first exception a model raised in this thread after ``position``."""
+    raised = raised_since(position)
+    if raised:
+        raise raised[0].exception
+
+
+@intrinsic
+def _call(typingctx, address, what, key, s, a, b, out):
+    sig = types.int32(types.int64, types.int64, types.float64, types.float64, a, b, out)
+
+    def codegen(context, builder, signature, args):
+        fn_address, what_v, key_v, s_v, a_v, b_v, out_v = args
+        void_p = ir.IntType(8).as_pointer()
+        data = []
+        for ty, value in zip(signature.args[4:], (a_v, b_v, out_v), strict=True):
+            arr = context.make_array(ty)(context, builder, value)
+            data.append(builder.bitcast(arr.data, void_p))
+        fnty = ir.FunctionType(
+            ir.IntType(32),
+            [ir.IntType(64), ir.DoubleType(), ir.DoubleType(), void_p, void_p, void_p],
+        )
+        fn = builder.inttoptr(fn_address, fnty.as_pointer())
+        return builder.call(fn, [what_v, key_v, s_v, *data])
+
+    return sig, codegen
+
+
+@njit(inline="always")
+def call_model(params, what, s, a, b, out):
+    """Call the model whose address and key end ``params`` (compiled code only).
+
+    ``a``, ``b`` and ``out`` must be C-contiguous float64 arrays of the sizes the call reads
+    and writes. Returns 0, or nonzero when the model raised (its exception is in the journal).
+    """
+    m = params.shape[0]
+    return _call(np.int64(params[m - 2]), np.int64(what), params[m - 1], s, a, b, out)
