@@ -227,9 +227,57 @@ def test_a_run_whose_model_raises_is_a_run_of_its_own(threads):
     alone = [simulate(*r, dt=1e-3, horizon=2.0, record_every=10, late_start=1.0) for r in runs]
     assert [r.status for r in out] == [OK, MODEL_RAISED]
     assert "RuntimeError: theta beyond the table" in out[1].error
+    # The raise stops the run at the step in which it came: the reference 0.3 + 0.6 sin 0.7 t
+    # passes 0.7 rad at t = 1.04 s, the arm a few milliseconds after.
+    assert out[1].error == (
+        f"in the RK4 step to t = {out[1].stop_time + 1e-3:.10g} s: RuntimeError: theta "
+        "beyond the table: 0.700"
+    )
+    assert 1.04 < out[1].stop_time < 1.1
     for res, ds, comps in zip(out, alone, runs, strict=True):
         assert res.stop_time == ds.attrs["stop_time"]
         again = make_dataset(res.raw(), *comps, build_closed_loop(*comps).layout)
         assert again.attrs["status"] == ds.attrs["status"]
         np.testing.assert_array_equal(again.p.values, ds.p.values)
+        assert run_metrics(res)["rms_z1"] == compute_metrics(ds)["rms_z1"]
+
+
+def test_a_compiled_model_that_raises_in_a_threaded_batch_is_a_run_of_its_own():
+    # A compiled model's exception unwinds the threaded kernel instead (numba may not report
+    # it at all: the sentinel status of a run it did not finish tells); the group then runs
+    # one at a time, and the raising run keeps what came before its stretch of steps.
+    from pathlib import Path
+
+    from numba import njit
+
+    from eltrack.controllers.base import MODEL_RAISED
+    from eltrack.plants.user import load_user_module
+
+    root = Path(__file__).parents[1]
+    example = load_user_module(str(root / "examples/user_plant.py"))
+
+    @njit
+    def gravity(p):
+        if p[0] > 0.7:
+            raise RuntimeError("theta beyond the table")
+        return np.array([19.62 * p[1] * np.cos(p[0]), 19.62 * np.sin(p[0])])
+
+    scenario = load_scenario(root / "examples/user_plant.toml", {"simulation.horizon": 2.0})
+    _, _, controller = scenario.build()
+    from eltrack import el_plant, sinusoid_reference
+
+    plant = el_plant(
+        example.inertia_jit, example.coriolis_jit, gravity, initial_position=[0.3, 0.8]
+    )
+    runs = [
+        (plant, sinusoid_reference([0.3, 0.8], [a, 0.2], [0.7, 1.1]), controller)
+        for a in (0.1, 0.6)
+    ]
+    out, _ = simulate_batch(runs, 1e-3, 2.0, record_every=10, late_start=1.0, threads=2)
+    alone = [simulate(*r, dt=1e-3, horizon=2.0, record_every=10, late_start=1.0) for r in runs]
+    assert [r.status for r in out] == [OK, MODEL_RAISED]
+    assert out[1].error.startswith("between t = ")
+    assert "RuntimeError: theta beyond the table" in out[1].error
+    for res, ds in zip(out, alone, strict=True):
+        assert res.stop_time == ds.attrs["stop_time"]
         assert run_metrics(res)["rms_z1"] == compute_metrics(ds)["rms_z1"]

@@ -178,7 +178,8 @@ def test_a_user_kernel_that_allocates_runs_and_agrees_with_the_built_in(
 
 def test_a_built_in_controller_over_a_users_model_keeps_the_runtime():
     # Computed torque is eltrack's own inlined kernel, but it calls its model's views: over a
-    # user's interpreted model those are objmode calls, which need numba's runtime.
+    # user's interpreted model those call the model back and allocate, which needs numba's
+    # runtime.
     arm = load_scenario("arm2")
     plant, reference, _ = arm.build()
     nominal = plant.nominal
@@ -204,6 +205,8 @@ def test_a_built_in_controller_over_a_users_model_keeps_the_runtime():
     a = simulate(plant, reference, built_in, dt=1e-3, horizon=0.05, record_every=1)
     b = simulate(plant, reference, users, dt=1e-3, horizon=0.05, record_every=1)
     assert b.attrs["status"] == "ok"
+    assert build_closed_loop(plant, reference, users).rhs.targetoptions["_nrt"] is True
+    assert build_closed_loop(plant, reference, built_in).rhs.targetoptions["_nrt"] is False
     np.testing.assert_allclose(b.tau.values, a.tau.values, rtol=1e-12, atol=1e-12)
 
 

@@ -775,3 +775,77 @@ def test_a_python_model_that_overrides_disturbance_is_disturbed():
     quiet = Pushed()
     quiet.has_disturbance = False  # an explicit setting still wins
     assert model_plant(quiet, [0.0]).derivative(0.0, [0.0, 0.0], [0.0])[1] == 0.0
+
+
+_CACHE_PROBE = """
+import json, sys
+from eltrack import load_scenario
+from eltrack.sim.closed_loop import build_closed_loop
+from eltrack.sim.simulate import run_loop
+
+scenario = load_scenario(sys.argv[1], {"simulation.horizon": 0.01})
+plant, reference, controller = scenario.build()
+loop = build_closed_loop(plant, reference, controller)
+raw = run_loop(loop, plant, reference, controller, 1e-3, 10)
+stats = loop.advance.stats
+print(json.dumps({"status": raw.status, "hits": sum(stats.cache_hits.values()),
+                  "misses": sum(stats.cache_misses.values())}))
+"""
+
+
+def test_the_closed_loop_over_any_numpy_model_is_compiled_once_and_cached_on_disk():
+    # The kernels that call a Python model back are the same for every model (its key is in
+    # the plant's parameters): two different models share one composition, and a process
+    # after the first loads the compiled loop from numba's disk cache.
+    import json
+    import subprocess
+    import sys
+
+    from eltrack.sim.batch import _disk_cached
+    from eltrack.sim.closed_loop import build_closed_loop
+
+    module = load_user_module(str(EXAMPLE))
+    scenario = load_scenario(EXAMPLE.with_suffix(".toml"))
+    _, reference, controller = scenario.build()
+    loops = []
+    for scale in (1.0, 3.0):
+        plant = el_plant(lambda p, s=scale: s * module.inertia(p), module.coriolis,
+                         module.gravity, initial_position=[0.3, 0.8])  # fmt: skip
+        loops.append(build_closed_loop(plant, reference, controller))
+    assert all(_disk_cached(loop.advance) for loop in loops)
+    assert loops[0].advance.py_func.__qualname__ == loops[1].advance.py_func.__qualname__
+    root = EXAMPLE.parents[1]
+    probes = [
+        json.loads(
+            subprocess.run(
+                [sys.executable, "-c", _CACHE_PROBE, "examples/user_plant.toml"],
+                cwd=root, capture_output=True, text=True, check=True, timeout=600,
+            ).stdout
+        )
+        for _ in range(2)
+    ]  # fmt: skip
+    assert probes[1] == {"status": 0, "hits": 1, "misses": 0}, probes
+
+
+def test_a_keyboard_interrupt_inside_a_numpy_model_goes_on_up():
+    # A second Ctrl-C lands in whatever Python code the main thread runs, a model's included:
+    # it is not the model's failure, and it stops the caller as it would anywhere else.
+    from eltrack import RBFNetwork, ranb_controller, simulate
+
+    module = load_user_module(str(EXAMPLE))
+    calls = {"n": 0}
+
+    def gravity(p):
+        calls["n"] += 1
+        if calls["n"] > 500:
+            raise KeyboardInterrupt
+        return module.gravity(p)
+
+    plant = el_plant(module.inertia, module.coriolis, gravity, initial_position=[0.3, 0.8])
+    network = RBFNetwork.uniform_box(5, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
+    controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05,
+                                 C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
+    reference = sinusoid_reference(**module.REFERENCE)
+    with pytest.raises(KeyboardInterrupt):
+        simulate(plant, reference, controller, dt=1e-3, horizon=1.0, record_every=10)
+    assert 500 < calls["n"] < 520

@@ -252,7 +252,7 @@ class PythonPlantConfig(_Section):
     or ``inertia``, ``coriolis``, ``gravity`` (and ``disturbance_function``) name the
     functions of eq. (1), run with this section's initial state, factors and disturbance.
     ``execution``: ``"auto"`` (compiled when every function is ``numba.njit``),
-    ``"compiled"``, or ``"interpreted"`` (through ``numba.objmode``).
+    ``"compiled"``, or ``"interpreted"`` (called back from the compiled loop).
     """
 
     kind: Literal["python"] = "python"

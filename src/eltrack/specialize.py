@@ -61,9 +61,10 @@ def cacheable(kernels: tuple[Any, ...]) -> bool:
     so is every compiled function it names, all the way down.
 
     The digest of a specialized copy names its kernels by qualified name and module source. A
-    kernel specialized in turn over run-time functions (computed torque over a user's numpy
-    model: the model's objmode views are closures) has an importable name of its own while
-    what it calls does not: two different models would then share one cache entry.
+    kernel specialized in turn over run-time functions (computed torque over a closure) has an
+    importable name of its own while what it calls does not: two different models would then
+    share one cache entry. (A Python model's kernels are module-level, and find the model by
+    its key at run time: :mod:`eltrack.plants.bridge`.)
     """
     seen: set[int] = set()
     return all(reaches_only(k, _importable_dispatcher, seen) for k in kernels)

@@ -38,6 +38,8 @@ __all__ = [
     "INERTIA",
     "ModelRaise",
     "call_model",
+    "calls_python",
+    "is_caller",
     "mark",
     "parameters",
     "raise_if_raised",
@@ -160,6 +162,21 @@ def unregister(key: int) -> None:
     _models.pop(key, None)
 
 
+_callers: set[int] = set()
+
+
+def calls_python(kernel: Any) -> Any:
+    """Mark a compiled kernel as one that calls a Python model back (a decorator): the closed
+    loop keeps numba's runtime and heap views wherever such a kernel can be reached."""
+    _callers.add(id(kernel))
+    return kernel
+
+
+def is_caller(kernel: Any) -> bool:
+    """Whether ``kernel`` was marked by :func:`calls_python`."""
+    return id(kernel) in _callers
+
+
 def mark() -> int:
     """The journal's position now; pass it to :func:`raised_since` after a compiled call."""
     return _last
@@ -171,7 +188,14 @@ def raised_since(position: int, this_thread: bool = True) -> list[ModelRaise]:
     if _last == position:
         return []
     me = threading.get_ident()
-    return [r for r in list(_journal) if r.seq > position and (not this_thread or r.thread == me)]
+    found = [r for r in list(_journal) if r.seq > position and (not this_thread or r.thread == me)]
+    for r in found:
+        # A KeyboardInterrupt (a second Ctrl-C, while the model's Python code ran in the main
+        # thread) or a SystemExit is not the model's failure: it goes on up, as if the model
+        # had been called from Python.
+        if not isinstance(r.exception, Exception):
+            raise r.exception
+    return found
 
 
 def raise_if_raised(position: int) -> None:

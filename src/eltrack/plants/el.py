@@ -28,9 +28,11 @@ Two ways to run them, one arithmetic:
   module-level templates bound to the user's functions as compile-time constants (the
   closed loop's :mod:`eltrack.specialize`), so the whole closed loop stays one compiled
   kernel, cached on disk when the functions live in an importable module;
-- plain Python/numpy functions are called through one ``numba.objmode`` block per evaluation
-  of the right-hand side: the controller and the integrator stay compiled, only the plant's
-  terms are evaluated by the interpreter.
+- plain Python/numpy functions are called back once per evaluation of the right-hand side,
+  through a C callback (:mod:`eltrack.plants.bridge`): the controller and the integrator stay
+  compiled, only the plant's terms are evaluated by the interpreter. The kernels are the same
+  for every such model (its key is in the plant's parameters), so that closed loop too is
+  cached on disk.
 
 Either way the terms land in a small buffer ``[D | V v | G | d]`` and the same compiled code
 (:func:`el_acceleration`) solves for the acceleration by Cholesky, so both forms give the
@@ -399,11 +401,11 @@ def _compiled_kernels(
     )
 
 
-# --- Python models through objmode -----------------------------------------------------------
+# --- Python models, called back from compiled code ------------------------------------------
 
 
 class PythonModel:
-    """EL terms evaluated by the interpreter, for the ``objmode`` route.
+    """EL terms evaluated by the interpreter, called back from the compiled kernels.
 
     Subclasses set ``n`` and ``name`` and implement :meth:`inertia`, :meth:`coriolis`,
     :meth:`gravity` (and :meth:`disturbance` when there is one). :meth:`evaluate` is what the
@@ -564,6 +566,7 @@ def _nan_unless(ok, out):
             out[i] = np.nan
 
 
+@bridge.calls_python
 @njit(cache=True)
 def python_model_rhs(t, x, tau, params, xdot):
     """Right-hand side of a plant whose model is Python code (:mod:`.bridge`)."""
@@ -575,6 +578,7 @@ def python_model_rhs(t, x, tau, params, xdot):
     el_acceleration(t, x, tau, params, buf, n, xdot)
 
 
+@bridge.calls_python
 @njit(cache=True)
 def python_model_inertia(p, params, out):
     """``f_D D(p)`` (flat) of a Python model."""
@@ -586,6 +590,7 @@ def python_model_inertia(p, params, out):
         out[i] = res[i]
 
 
+@bridge.calls_python
 @njit(cache=True)
 def python_model_coriolis(p, v, params, out):
     """``f_V V(p, v)`` (flat) of a Python model."""
@@ -598,6 +603,7 @@ def python_model_coriolis(p, v, params, out):
         out[i] = res[i]
 
 
+@bridge.calls_python
 @njit(cache=True)
 def python_model_gravity(p, params, out):
     """``f_G G(p)`` of a Python model."""
@@ -869,8 +875,8 @@ def el_plant(
         Names and units of the n coordinates and of the generalized forces.
     compiled : bool, optional
         True: the functions must be ``numba.njit`` functions and run inside the compiled
-        kernel. False: run them from the interpreter through ``numba.objmode`` (works for any
-        Python callable). Default: compiled when every function is jitted.
+        kernel. False: call them back from the compiled loop, in the interpreter (works for
+        any Python callable). Default: compiled when every function is jitted.
     metadata : dict, optional
         Plain values stored with results.
 
@@ -955,7 +961,7 @@ def model_plant(
     actuator_units: Sequence[str] | None = None,
     metadata: dict | None = None,
 ) -> Plant:
-    """A plant from a :class:`PythonModel`, run through ``numba.objmode`` (see module doc).
+    """A plant from a :class:`PythonModel`, called back from the compiled loop (module doc).
 
     Parameters are those of :func:`el_plant`; the model provides n, the terms and its own
     disturbance (if any), to which the parametric one is added.

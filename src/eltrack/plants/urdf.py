@@ -12,9 +12,10 @@ The terms of eq. (1) come from Pinocchio's rigid-body algorithms on the URDF's k
 Joint damping and friction a URDF may declare are not part of this model (V is Pinocchio's
 Coriolis matrix alone), nor are joint limits enforced: a reference must stay inside them.
 
-Pinocchio is a C++ library with Python bindings, which numba cannot call: the plant runs
-through ``numba.objmode`` (:class:`eltrack.plants.el.PythonModel`), one crossing per
-right-hand-side evaluation, with the controller and the integrator compiled.
+Pinocchio is a C++ library with Python bindings, which numba cannot call: the plant is a
+:class:`eltrack.plants.el.PythonModel`, called back from the compiled loop once per
+right-hand-side evaluation (:mod:`eltrack.plants.bridge`), with the controller and the
+integrator compiled.
 
 Install with ``pip install 'eltrack[urdf]'`` (the ``pin`` package, and ``example-robot-data``
 for the robots it ships).

@@ -140,8 +140,8 @@ def batch_kernel(loop: ClosedLoop, parallel: bool = True) -> Callable:
         return fn
     # Without the GIL: a Dask worker's event loop answers the scheduler and sends finished
     # chunks while the next one runs (with it, a chunk's result waited for the end of the
-    # next), and chunks in the threads of one worker run side by side. An objmode block in a
-    # user's kernel takes the GIL for itself.
+    # next), and chunks in the threads of one worker run side by side. A Python model's
+    # callback (eltrack.plants.bridge) takes the GIL for itself.
     return njit(parallel=bool(parallel), cache=_disk_cached(loop.advance), nogil=True)(fn)
 
 
@@ -363,8 +363,8 @@ def run_batch(
     if acc.shape[1] != accumulator_size(nu):  # pragma: no cover - layout guard
         raise AssertionError("accumulator layout")
     # A run the kernel did not finish keeps this status: an exception raised in a kernel
-    # thread (a user's Python model, through objmode) ends that run's iteration, and numba
-    # may not report it at all (seen: status 0 with no sample, and no error).
+    # thread (a compiled user model's) ends that run's iteration, and numba may not report it
+    # at all (seen, with an earlier route for Python models: status 0, no sample, no error).
     out_i = np.full((runs, 2), UNFINISHED, dtype=np.int64)
     out_f = np.zeros((runs, 1 + loop.ny))
     steps = np.int64(n_steps)

@@ -25,6 +25,7 @@ import numpy as np
 from numba import njit
 
 from ..controllers.base import MONITORS, NONFINITE_CONTROL, NONFINITE_STATE, OK, Controller
+from ..plants import bridge
 from ..plants.base import Plant
 from ..references import Reference
 from ..specialize import cacheable, reaches_only, specialize
@@ -234,12 +235,12 @@ def _is_compiled(fn: Any) -> bool:
 def _eltrack_own(fn: Any) -> bool:
     """A compiled module-level function of eltrack's own.
 
-    A function made at run time (``<locals>`` in its name, such as the objmode wrappers of a
-    user's plant, or a computed-torque model's view kernels bound into a built-in template)
-    may call a user's code, so it does not count.
+    A function made at run time (``<locals>`` in its name, such as a computed-torque model's
+    view kernels bound into a built-in template) may call a user's code, and so do the kernels
+    that call a Python model back (:mod:`eltrack.plants.bridge`): neither counts.
     """
     py = getattr(fn, "py_func", None)
-    if py is None:
+    if py is None or bridge.is_caller(fn):
         return False
     module = getattr(py, "__module__", "") or ""
     return module.startswith("eltrack.") and "<locals>" not in py.__qualname__
@@ -504,8 +505,7 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled):
         # of which allocates): the right-hand side is built without numba's runtime (no
         # reference-count calls on its arrays at all) and reads the plant state from a stack
         # copy. Wherever a user's code can be reached (a plant, or a model inside a built-in
-        # controller), both stay: it may allocate, and an objmode call needs the runtime and
-        # must not be handed stack memory.
+        # controller), both stay: it may allocate.
         own = all(_inlined_builtin(space[name]) for name in _RHS_KERNELS)
         space["stack_x"] = stack_array(nx)
         state_template = _plant_state_copy_template if own else _plant_state_view_template
