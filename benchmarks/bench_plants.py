@@ -1,4 +1,4 @@
-"""Cost of a plant's form: built-in arm vs compiled user plant vs numpy plant (objmode).
+"""Cost of a plant's form: built-in arm vs compiled user plant vs numpy plant (called back).
 
 The same two-link arm (plants/data/arm2.toml, with the arm2 scenario's disturbance) runs under
 the arm2 scenario's controller and reference in every form:
@@ -8,8 +8,9 @@ the arm2 scenario's controller and reference in every form:
   composed into the plant kernels (plants/el.py);
 - ``user_inplace``: the same, in the form that writes into an ``out`` argument (no array is
   allocated per evaluation);
-- ``user_numpy``: the same functions uncompiled, called through ``numba.objmode``;
-- ``urdf_arm2``: the shipped two-link URDF through Pinocchio (objmode), when installed;
+- ``user_numpy``: the same functions uncompiled, called back from the compiled loop
+  (plants/bridge.py);
+- ``urdf_arm2``: the shipped two-link URDF through Pinocchio (called back), when installed;
 - ``urdf_panda``: the 7-joint Panda of the urdf_panda scenario, when installed (its own
   controller and reference; a different problem size, listed for scale).
 

@@ -666,8 +666,9 @@ def test_uncertainty_factors_scale_equation_1_exactly(rng, compiled):
 def test_a_compiled_model_that_goes_wrong_mid_run_stops_the_run():
     # The initial check cannot see what a compiled function returns later: an array of
     # another shape must stop the run, not be read out of bounds.
-    from eltrack import RBFNetwork, ranb_controller, simulate
-    from eltrack.controllers.base import MODEL_RAISED
+    from eltrack import RBFNetwork, compute_metrics, ranb_controller, simulate, simulate_batch
+    from eltrack.controllers.base import MODEL_RAISED, OK
+    from eltrack.metrics import run_metrics
 
     module = load_user_module(str(EXAMPLE))
 
@@ -696,8 +697,19 @@ def test_a_compiled_model_that_goes_wrong_mid_run_stops_the_run():
                                      C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
         ds = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
         assert ds.attrs["status_code"] == code and message in ds.attrs["status"], terms
+        assert "between t = " in ds.attrs["status"]  # the stretch of steps it unwound
         # theta passes 0.55 rad about 0.76 s in (0.3 + 0.5 sin 0.7 t).
         assert 0.6 < ds.attrs["stop_time"] < 0.9
+    # In a threaded batch the raise unwinds the kernel (numba may not report it at all: the
+    # sentinel status of a run it did not finish tells); the group then runs one at a time:
+    # the raising run is the single run's, and a run that stays below 0.55 rad is not lost.
+    calm = sinusoid_reference([0.3, 0.8], [0.1, 0.2], [0.7, 1.1])
+    runs = [(plant, calm, controller), (plant, reference, controller)]
+    out, _ = simulate_batch(runs, 1e-3, 2.0, record_every=10, threads=2)
+    assert [r.status for r in out] == [OK, code]
+    assert out[1].stop_time == ds.attrs["stop_time"] and message in out[1].error
+    alone = simulate(plant, calm, controller, dt=1e-3, horizon=2.0, record_every=10)
+    assert run_metrics(out[0])["rms_z1"] == compute_metrics(alone)["rms_z1"]
 
 
 def test_an_evaluate_that_skips_a_term_later_stops_the_run():
@@ -842,10 +854,35 @@ def test_a_keyboard_interrupt_inside_a_numpy_model_goes_on_up():
         return module.gravity(p)
 
     plant = el_plant(module.inertia, module.coriolis, gravity, initial_position=[0.3, 0.8])
-    network = RBFNetwork.uniform_box(5, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
-    controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05,
+    # The law of the test above: the same compiled loop.
+    network = RBFNetwork.uniform_box(20, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
+    controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05, Gamma_W=10.0,
                                  C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
     reference = sinusoid_reference(**module.REFERENCE)
     with pytest.raises(KeyboardInterrupt):
         simulate(plant, reference, controller, dt=1e-3, horizon=1.0, record_every=10)
     assert 500 < calls["n"] < 520
+
+
+def test_a_numpy_plant_carried_to_another_process_fails_cleanly_there():
+    # The plant's parameters name its model by a random key, which names no model in another
+    # process: its kernels then stop with an error that says so, never call the wrong model.
+    import pickle
+    import subprocess
+    import sys
+
+    module = load_user_module(str(EXAMPLE))
+    plant = el_plant(module.inertia, module.coriolis, module.gravity, initial_position=[0.3, 0.8])
+    here = plant.derivative(0.0, plant.initial_state, np.zeros(2))
+    p0 = np.array([0.3, 0.8])  # at rest, no force: D v' = -G
+    np.testing.assert_allclose(
+        here[2:], np.linalg.solve(module.inertia(p0), -module.gravity(p0)), rtol=1e-14
+    )
+    there = subprocess.run(
+        [sys.executable, "-c", "import pickle, sys, numpy as np; p = pickle.load(sys.stdin.buffer)"
+         "; p.derivative(0.0, p.initial_state, np.zeros(2))"],
+        input=pickle.dumps(plant), capture_output=True, timeout=600,
+    )  # fmt: skip
+    assert there.returncode == 1
+    assert b"RuntimeError: the Python model of this plant (key " in there.stderr
+    assert b"is not in this process" in there.stderr

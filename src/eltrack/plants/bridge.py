@@ -1,13 +1,15 @@
 """Calls from compiled kernels into a model written in Python, through one C callback.
 
 A plant whose terms are computed by the interpreter (plain numpy functions, a rigid-body
-library) is still simulated by the compiled closed loop: its kernels call one C function
-pointer, a ``ctypes`` callback made once per process, which looks the model up by a key and
-evaluates it on views of the kernel's own arrays. Address and key travel in the plant's
-parameter vector (its last two entries), not as compile-time constants, so the kernels are
-ordinary module-level functions and the closed loop over any such model is compiled once and
-cached on disk like a built-in plant's. The callback takes the GIL for the call and releases
-it after; the kernels themselves run without it.
+library) is still simulated by the compiled closed loop: its kernels call one C function, a
+``ctypes`` callback made once per process and known to the JIT linker by a symbol name, which
+looks the model up by a key and evaluates it on views of the kernel's own arrays. The key
+travels in the plant's parameter vector (its last entry), not as a compile-time constant, and
+the callback is linked by name, not by address, so the kernels are ordinary module-level
+functions and the closed loop over any such model is compiled once and cached on disk like a
+built-in plant's. Keys are random 52-bit integers: a plant's parameters carried to another
+process (a pickled plant) name no model there, and the call fails cleanly. The callback takes
+the GIL for the call and releases it after; the kernels themselves run without it.
 
 A model that raises cannot unwind compiled code through a C frame: the callback returns a
 nonzero code, the kernel fills what it asked for with NaN (so the run stops at that step, as
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import ctypes
 import itertools
+import secrets
 import threading
 import weakref
 from collections import deque
@@ -27,8 +30,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from llvmlite import ir
+from llvmlite import binding, ir
 from numba import njit, types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 __all__ = [
@@ -73,7 +77,6 @@ class ModelRaise:
 
 
 _models: dict[int, Any] = {}
-_keys = itertools.count(1)
 _journal: deque[ModelRaise] = deque(maxlen=256)
 _seq = itertools.count(1)
 _last = 0
@@ -107,8 +110,9 @@ def _dispatch(what: int, key: float, s: float, a: int, b: int, out: int) -> int:
         model = _models.get(int(key))
         if model is None:
             raise RuntimeError(
-                f"the Python model of this plant (key {int(key)}) no longer exists: keep the "
-                "plant alive while its kernels run"
+                f"the Python model of this plant (key {int(key)}) is not in this process: the "
+                "plant was collected while its kernels ran, or it came from another process "
+                "(build plants where they run)"
             )
         n = model.n
         if what == EVALUATE:
@@ -128,20 +132,25 @@ def _dispatch(what: int, key: float, s: float, a: int, b: int, out: int) -> int:
 
 
 _CALLBACK = _PROTOTYPE(_dispatch)
-# A float64 holds the address exactly: user-space addresses have at most 48 bits.
-ADDRESS = float(ctypes.cast(_CALLBACK, ctypes.c_void_p).value)
+# The kernels call this symbol; the JIT linker resolves it in each process, to that process's
+# callback (numba resolves its own runtime's functions in the same way), so code loaded from
+# the disk cache calls the right one.
+SYMBOL = "eltrack_python_model_call"
+binding.add_symbol(SYMBOL, ctypes.cast(_CALLBACK, ctypes.c_void_p).value)
 
 
 def register(model: Any) -> int:
     """Register ``model`` for the callback; its key (see :func:`parameters`)."""
-    key = next(_keys)
+    key = secrets.randbits(52)  # exact in a float64
+    while key in _models or key == 0:
+        key = secrets.randbits(52)
     _models[key] = model
     return key
 
 
 def parameters(key: int) -> list[float]:
-    """The two entries a bridged plant's parameter vector ends with: address and key."""
-    return [ADDRESS, float(key)]
+    """The entry a bridged plant's parameter vector ends with: the model's key."""
+    return [float(key)]
 
 
 def release_with(key: int, *owners: Any) -> None:
@@ -206,21 +215,21 @@ def raise_if_raised(position: int) -> None:
 
 
 @intrinsic
-def _call(typingctx, address, what, key, s, a, b, out):
-    sig = types.int32(types.int64, types.int64, types.float64, types.float64, a, b, out)
+def _call(typingctx, what, key, s, a, b, out):
+    sig = types.int32(types.int64, types.float64, types.float64, a, b, out)
 
     def codegen(context, builder, signature, args):
-        fn_address, what_v, key_v, s_v, a_v, b_v, out_v = args
+        what_v, key_v, s_v, a_v, b_v, out_v = args
         void_p = ir.IntType(8).as_pointer()
         data = []
-        for ty, value in zip(signature.args[4:], (a_v, b_v, out_v), strict=True):
+        for ty, value in zip(signature.args[3:], (a_v, b_v, out_v), strict=True):
             arr = context.make_array(ty)(context, builder, value)
             data.append(builder.bitcast(arr.data, void_p))
         fnty = ir.FunctionType(
             ir.IntType(32),
             [ir.IntType(64), ir.DoubleType(), ir.DoubleType(), void_p, void_p, void_p],
         )
-        fn = builder.inttoptr(fn_address, fnty.as_pointer())
+        fn = cgutils.get_or_insert_function(builder.module, fnty, SYMBOL)
         return builder.call(fn, [what_v, key_v, s_v, *data])
 
     return sig, codegen
@@ -228,10 +237,9 @@ def _call(typingctx, address, what, key, s, a, b, out):
 
 @njit(inline="always")
 def call_model(params, what, s, a, b, out):
-    """Call the model whose address and key end ``params`` (compiled code only).
+    """Call the model whose key ends ``params`` (compiled code only).
 
     ``a``, ``b`` and ``out`` must be C-contiguous float64 arrays of the sizes the call reads
     and writes. Returns 0, or nonzero when the model raised (its exception is in the journal).
     """
-    m = params.shape[0]
-    return _call(np.int64(params[m - 2]), np.int64(what), params[m - 1], s, a, b, out)
+    return _call(np.int64(what), params[params.shape[0] - 1], s, a, b, out)

@@ -566,9 +566,7 @@ def _nan_unless(ok, out):
             out[i] = np.nan
 
 
-@bridge.calls_python
-@njit(cache=True)
-def python_model_rhs(t, x, tau, params, xdot):
+def _python_model_rhs_template(t, x, tau, params, xdot):
     """Right-hand side of a plant whose model is Python code (:mod:`.bridge`)."""
     n = x.shape[0] // 2
     # NaN-filled: a model's evaluate that leaves an entry unwritten stops the run.
@@ -578,9 +576,7 @@ def python_model_rhs(t, x, tau, params, xdot):
     el_acceleration(t, x, tau, params, buf, n, xdot)
 
 
-@bridge.calls_python
-@njit(cache=True)
-def python_model_inertia(p, params, out):
+def _python_model_inertia_template(p, params, out):
     """``f_D D(p)`` (flat) of a Python model."""
     n = p.shape[0]
     res = np.full(n * n, np.nan)
@@ -590,9 +586,7 @@ def python_model_inertia(p, params, out):
         out[i] = res[i]
 
 
-@bridge.calls_python
-@njit(cache=True)
-def python_model_coriolis(p, v, params, out):
+def _python_model_coriolis_template(p, v, params, out):
     """``f_V V(p, v)`` (flat) of a Python model."""
     n = p.shape[0]
     res = np.full(n * n, np.nan)
@@ -603,9 +597,7 @@ def python_model_coriolis(p, v, params, out):
         out[i] = res[i]
 
 
-@bridge.calls_python
-@njit(cache=True)
-def python_model_gravity(p, params, out):
+def _python_model_gravity_template(p, params, out):
     """``f_G G(p)`` of a Python model."""
     n = p.shape[0]
     res = np.full(n, np.nan)
@@ -616,11 +608,20 @@ def python_model_gravity(p, params, out):
 
 
 # One set of compiled kernels for every Python model: each plant's parameters say which model.
-_PYTHON_MODEL_KERNELS = (
-    python_model_rhs,
-    python_model_inertia,
-    python_model_coriolis,
-    python_model_gravity,
+# Specialized over nothing, for the package digest in their names (eltrack.specialize): numba
+# checks only the stamp of this file, and an edit of the calling convention in bridge.py must
+# not load a cached kernel that calls the model the old way.
+_PYTHON_MODEL_KERNELS = tuple(
+    bridge.calls_python(njit(cache=True)(specialize(template, {})))
+    for template in (
+        _python_model_rhs_template,
+        _python_model_inertia_template,
+        _python_model_coriolis_template,
+        _python_model_gravity_template,
+    )
+)
+python_model_rhs, python_model_inertia, python_model_coriolis, python_model_gravity = (
+    _PYTHON_MODEL_KERNELS
 )
 
 
