@@ -22,7 +22,7 @@ demo: install
 test: install
 	$(BIN)/ruff check src tests benchmarks examples
 	$(BIN)/ruff format --check src tests benchmarks examples
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 format: install
 	$(BIN)/ruff format src tests benchmarks examples
