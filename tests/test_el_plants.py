@@ -884,5 +884,35 @@ def test_a_numpy_plant_carried_to_another_process_fails_cleanly_there():
         input=pickle.dumps(plant), capture_output=True, timeout=600,
     )  # fmt: skip
     assert there.returncode == 1
-    assert b"RuntimeError: the Python model of this plant (key " in there.stderr
-    assert b"is not in this process" in there.stderr
+    assert b"RuntimeError: no Python model has the key " in there.stderr
+    assert b"the parameters came from another process" in there.stderr
+
+
+def test_a_controller_keeps_its_numpy_model_and_the_views_check_shapes():
+    # Computed torque copies its model plant's parameters (with the model's key): the model
+    # lives as long as the controller, not only as long as the plant it was built from. The
+    # EL view of a numpy model checks each term's shape, as the right-hand side does.
+    import gc
+
+    from eltrack import computed_torque_controller, simulate
+
+    module = load_user_module(str(EXAMPLE))
+    plant = el_plant(module.inertia, module.coriolis, module.gravity, initial_position=[0.3, 0.8],
+                     mass_factor=1.2)  # fmt: skip
+    controller = computed_torque_controller(plant, model=plant.nominal)
+    del plant
+    gc.collect()
+    other = el_plant(module.inertia, module.coriolis, module.gravity, initial_position=[0.3, 0.8])
+    reference = sinusoid_reference(**module.REFERENCE)
+    ds = simulate(other, reference, controller, dt=1e-3, horizon=0.2)
+    assert ds.attrs["status"] == "ok"
+    # The same law over a live plant's nominal model (the same functions): the same run.
+    again = simulate(other, reference, computed_torque_controller(other), dt=1e-3, horizon=0.2)
+    np.testing.assert_array_equal(ds.tau.values, again.tau.values)
+
+    def short_gravity(p):
+        return module.gravity(p) if p[0] < 0.5 else module.gravity(p)[:1]
+
+    wrong = el_plant(module.inertia, module.coriolis, short_gravity, initial_position=[0.3, 0.8])
+    with pytest.raises(ValueError, match=r"gravity returned shape \(1,\) at p = \[0.6 0.8\], "):
+        wrong.el_matrices(np.array([0.6, 0.8]), np.zeros(2))

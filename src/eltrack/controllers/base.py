@@ -124,6 +124,9 @@ class Controller:
         Layout of the state, in order.
     metadata : dict
         Plain values stored with results (gains, seed, ...).
+    keep : tuple
+        Objects the parameters refer to and that must live as long as the controller: a model
+        plant whose Python model its kernel calls back (computed torque over a numpy model).
     """
 
     name: str
@@ -135,6 +138,7 @@ class Controller:
     state_blocks: tuple[StateBlock, ...] = ()
     metadata: dict = field(default_factory=dict)
     monitor: Any = no_monitor
+    keep: tuple = field(default=(), repr=False, compare=False)
 
     @property
     def state_size(self) -> int:

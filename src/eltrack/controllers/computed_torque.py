@@ -154,4 +154,6 @@ def computed_torque_controller(
             "model": model.name,
             "model_metadata": dict(model.metadata),
         },
+        # The parameters hold the model's: a Python model stays registered with its plant.
+        keep=(model,),
     )

@@ -110,9 +110,9 @@ def _dispatch(what: int, key: float, s: float, a: int, b: int, out: int) -> int:
         model = _models.get(int(key))
         if model is None:
             raise RuntimeError(
-                f"the Python model of this plant (key {int(key)}) is not in this process: the "
-                "plant was collected while its kernels ran, or it came from another process "
-                "(build plants where they run)"
+                f"no Python model has the key {int(key)} in this process: the plant that "
+                "registered it was collected (a copy of its parameters outlived it), or the "
+                "parameters came from another process (build plants where they run)"
             )
         n = model.n
         if what == EVALUATE:

@@ -458,42 +458,53 @@ class PythonModel:
         nn = n * n
         p = np.array(x[:n])
         v = np.array(x[n : 2 * n])
-        D = _checked(self.inertia(p), (n, n), self.name, "inertia", t)
-        V = _checked(self.coriolis(p, v), (n, n), self.name, "coriolis", t)
+        at = f"at t = {t:.6g} s"
+        D = _checked(self.inertia(p), (n, n), self.name, "inertia", at)
+        V = _checked(self.coriolis(p, v), (n, n), self.name, "coriolis", at)
         buf[:nn] = D.ravel()
         buf[nn : nn + n] = V @ v
-        buf[nn + n : nn + 2 * n] = _checked(self.gravity(p), (n,), self.name, "gravity", t)
+        buf[nn + n : nn + 2 * n] = _checked(self.gravity(p), (n,), self.name, "gravity", at)
         if self.has_disturbance:
-            d = _checked(self.disturbance(t), (n,), self.name, "disturbance", t)
+            d = _checked(self.disturbance(t), (n,), self.name, "disturbance", at)
             buf[nn + 2 * n :] = d
         else:
             buf[nn + 2 * n :] = 0.0
 
+    # Checked as evaluate's terms are: a wrong shape would broadcast into ``out`` silently.
     def inertia_into(self, p: np.ndarray, factor: float, out: np.ndarray) -> None:
         """``out = factor * D(p)`` flat (the EL view's ``inertia`` kernel)."""
-        out[:] = factor * np.asarray(self.inertia(np.array(p)), dtype=np.float64).ravel()
+        n = self.n
+        p = np.array(p)
+        D = _checked(self.inertia(p), (n, n), self.name, "inertia", f"at p = {p}")
+        out[:] = factor * D.ravel()
 
     def coriolis_into(self, p: np.ndarray, v: np.ndarray, factor: float, out: np.ndarray) -> None:
         """``out = factor * V(p, v)`` flat (the EL view's ``coriolis`` kernel)."""
-        V = self.coriolis(np.array(p), np.array(v))
-        out[:] = factor * np.asarray(V, dtype=np.float64).ravel()
+        n = self.n
+        p, v = np.array(p), np.array(v)
+        V = _checked(self.coriolis(p, v), (n, n), self.name, "coriolis", f"at p = {p}, v = {v}")
+        out[:] = factor * V.ravel()
 
     def gravity_into(self, p: np.ndarray, factor: float, out: np.ndarray) -> None:
         """``out = factor * G(p)`` (the EL view's ``gravity`` kernel)."""
-        out[:] = factor * np.asarray(self.gravity(np.array(p)), dtype=np.float64)
+        p = np.array(p)
+        G = _checked(self.gravity(p), (self.n,), self.name, "gravity", f"at p = {p}")
+        out[:] = factor * G
 
 
-def _checked(value: Any, shape: tuple[int, ...], plant: str, what: str, t: float) -> np.ndarray:
+def _checked(value: Any, shape: tuple[int, ...], plant: str, what: str, where: str) -> np.ndarray:
+    """``value`` as a float64 array of ``shape``, or a ValueError naming the term and where
+    (``"at t = 1.2 s"``, ``"at p = [...]"``)."""
     try:
         arr = real_array(value)
     except (TypeError, ValueError):
         raise ValueError(
-            f"plant {plant!r}: {what} returned {type(value).__name__} at t = {t:.6g} s, not an "
-            "array of real numbers"
+            f"plant {plant!r}: {what} returned {type(value).__name__} {where}, not an array of "
+            "real numbers"
         ) from None
     if arr.shape != shape:
         raise ValueError(
-            f"plant {plant!r}: {what} returned shape {arr.shape} at t = {t:.6g} s, expected {shape}"
+            f"plant {plant!r}: {what} returned shape {arr.shape} {where}, expected {shape}"
         )
     return arr
 
