@@ -174,21 +174,20 @@ class Controller:
         sdot = np.empty(self.state_size)
         out = np.empty(self.out_size)
         work = np.zeros(max(self.work_size, 1))
-        position = bridge.mark()
-        status = self.kernel(
-            float(t),
-            np.ascontiguousarray(p, float),
-            np.ascontiguousarray(v, float),
-            np.ascontiguousarray(ref, float),
-            np.ascontiguousarray(state, float),
-            self.params,
-            work,
-            tau,
-            sdot,
-            out,
-        )
         # A Python model's exception (computed torque over a numpy model), raised again.
-        bridge.raise_if_raised(position)
+        with bridge.reraised():
+            status = self.kernel(
+                float(t),
+                np.ascontiguousarray(p, float),
+                np.ascontiguousarray(v, float),
+                np.ascontiguousarray(ref, float),
+                np.ascontiguousarray(state, float),
+                self.params,
+                work,
+                tau,
+                sdot,
+                out,
+            )
         self.monitor(np.ascontiguousarray(state, float), self.params, out)
         return int(status), tau, sdot, out
 

@@ -242,10 +242,9 @@ class Plant:
         """Evaluate the equations of motion once (convenience for tests and users)."""
         xdot = np.empty(self.state_size)
         x = vector(x, self.state_size, "x")
-        position = bridge.mark()
-        self.rhs(float(t), x, vector(tau, self.n, "tau"), self.params, xdot)
-        # A Python model's exception, raised again here (compiled code could not carry it).
-        bridge.raise_if_raised(position)
+        tau = vector(tau, self.n, "tau")
+        with bridge.reraised():
+            self.rhs(float(t), x, tau, self.params, xdot)
         return xdot
 
     def generalized(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -265,9 +264,8 @@ class Plant:
         G = np.empty(n)
         p = vector(p, n, "p")
         v = vector(v, n, "v")
-        position = bridge.mark()
-        self.inertia(p, self.params, D)
-        self.coriolis(p, v, self.params, V)
-        self.gravity(p, self.params, G)
-        bridge.raise_if_raised(position)
+        with bridge.reraised():
+            self.inertia(p, self.params, D)
+            self.coriolis(p, v, self.params, V)
+            self.gravity(p, self.params, G)
         return D.reshape(n, n), V.reshape(n, n), G

@@ -26,6 +26,8 @@ import secrets
 import threading
 import weakref
 from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -46,8 +48,8 @@ __all__ = [
     "is_caller",
     "mark",
     "parameters",
-    "raise_if_raised",
     "raised_since",
+    "reraised",
     "register",
     "release_with",
     "unregister",
@@ -207,8 +209,12 @@ def raised_since(position: int, this_thread: bool = True) -> list[ModelRaise]:
     return found
 
 
-def raise_if_raised(position: int) -> None:
-    """Raise again the first exception a model raised in this thread after ``position``."""
+@contextmanager
+def reraised() -> Iterator[None]:
+    """On leaving, raise again the first exception a Python model raised in this thread in
+    the block (compiled code could not carry it): around a compiled call made from Python."""
+    position = _last
+    yield
     raised = raised_since(position)
     if raised:
         raise raised[0].exception

@@ -566,18 +566,18 @@ def simulate_batch(
                 record_every,
                 threads,
             )
-        except Exception:  # noqa: BLE001 - a user's Python model raised in one of the runs
+            # A Python model that raised (or one in another thread's call at the same time)
+            # stopped its run, but the journal cannot say which run it was.
+            unattributed = bool(bridge.raised_since(position, this_thread=False))
+        except Exception:  # noqa: BLE001 - a compiled user model raised in one of the runs
             # The call unwinds every run of the group (from its threads numba reports a bare
-            # SystemError): each runs alone, so that the one whose model raised is a run of
-            # its own (MODEL_RAISED, when and the exception in `error`, its samples before the
-            # stretch in which it did) and the others are kept, bit for bit the same.
+            # SystemError).
+            unattributed = True
+        if unattributed:
+            # Each runs alone, so that the one whose model raised is a run of its own
+            # (MODEL_RAISED, when and the exception in `error`) and the others are kept, bit
+            # for bit the same.
             out, timing = _one_by_one(loop, comps, dt, n_steps, record_every, late_start)
-        else:
-            if bridge.raised_since(position, this_thread=False):
-                # A Python model raised in one of the runs (or in another thread's call at the
-                # same time): its run stopped, but the journal cannot say which one it was.
-                # Alone, each run's raise is its own.
-                out, timing = _one_by_one(loop, comps, dt, n_steps, record_every, late_start)
         for i, res in zip(members, out, strict=True):
             res.late_start_requested = float(late_start)
             results[i] = res
