@@ -96,6 +96,23 @@ def _late_mask(ds):
     return ds.time.values >= ds.attrs["late_start"] - 1e-12
 
 
+def test_a_run_stopped_before_the_window_reports_it_empty():
+    from eltrack import compute_metrics, load_scenario, run_scenario
+
+    ds = run_scenario(
+        load_scenario("paper_usv", {"simulation.horizon": 1.0, "controller.gamma_tau": 5e-3})
+    )
+    assert ds.attrs["status"].startswith("stopped at t = 0.004 s: loop gain")
+    m = compute_metrics(ds)
+    # The window [0.5 s, T] never opened: an empty interval, no late metric, and the rule
+    # names the stop rather than an interval ending before it starts.
+    assert m["window"]["start"] == m["window"]["end"] == 0.5
+    assert m["window"]["samples"] == 0
+    assert m["window"]["rule"].endswith("; empty: the run stopped at 0.004 s, before the window")
+    assert m["rms_z1"] is None and m["max_z1"] is None and m["tv_tau_per_s"] is None
+    np.testing.assert_allclose(m["max_z1_all"], np.linalg.norm(ds.z1.values, axis=1).max())
+
+
 def test_kernel_metrics_equal_metrics_of_the_full_series(short_run):
     from eltrack import compute_metrics
 

@@ -888,6 +888,35 @@ def test_a_numpy_plant_carried_to_another_process_fails_cleanly_there():
     assert b"the parameters came from another process" in there.stderr
 
 
+def test_a_copy_of_a_numpy_plant_outlives_the_plant_it_came_from():
+    # Every plant over a Python model holds it (copies and replace() go through the
+    # constructor), and the model goes with the last of them.
+    import copy
+    import dataclasses
+    import gc
+
+    from eltrack.plants import bridge
+
+    module = load_user_module(str(EXAMPLE))
+    plant = el_plant(module.inertia, module.coriolis, module.gravity, initial_position=[0.3, 0.8])
+    key = int(plant.params[-1])
+    x = plant.initial_state.copy()
+    expected = plant.derivative(0.0, x, np.array([0.5, -0.2]))
+    deep = copy.deepcopy(plant)
+    del plant
+    gc.collect()
+    np.testing.assert_array_equal(deep.derivative(0.0, x, np.array([0.5, -0.2])), expected)
+    # replace() shares the nominal twin; copy.copy() goes through the constructor as well.
+    replaced = dataclasses.replace(copy.copy(deep), name="renamed")
+    del deep
+    gc.collect()
+    np.testing.assert_array_equal(replaced.derivative(0.0, x, np.array([0.5, -0.2])), expected)
+    assert key in bridge._models
+    del replaced
+    gc.collect()
+    assert key not in bridge._models
+
+
 def test_a_controller_keeps_its_numpy_model_and_the_views_check_shapes():
     # Computed torque copies its model plant's parameters (with the model's key): the model
     # lives as long as the controller, not only as long as the plant it was built from. The

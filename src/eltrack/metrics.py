@@ -137,14 +137,19 @@ def metrics_from_accumulators(
     # rather than the 0 the count of its NaN > 0.5 samples would give.
     adapts = np.isfinite(mon_final[MONITORS.index("adapting")])
     out["adapting_fraction"] = float(acc[ACC_N_ADAPT] / n_all) if n_all > 0 and adapts else None
+    rule = (
+        f"[{late_start:g} s, T]"
+        if requested_late_start is None or requested_late_start == late_start
+        else f"last half of the run (T <= {requested_late_start:g} s)"
+    )
+    if end_time < late_start:
+        # A run that stopped before the window opened: say so, rather than show an interval
+        # whose end comes before its start.
+        rule += f"; empty: the run stopped at {end_time:g} s, before the window"
     out["window"] = {
         "start": float(late_start),
-        "end": float(end_time),
-        "rule": (
-            f"[{late_start:g} s, T]"
-            if requested_late_start is None or requested_late_start == late_start
-            else f"last half of the run (T <= {requested_late_start:g} s)"
-        ),
+        "end": float(max(end_time, late_start)),
+        "rule": rule,
         "samples": int(n_late),
         "dt": float(dt),
     }

@@ -23,7 +23,7 @@ model (user plants through numpy or Pinocchio, :mod:`eltrack.plants.bridge`) sta
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -157,6 +157,10 @@ class StateGroup:
     long_name: str = ""
 
 
+def _plant_from_fields(values: dict[str, Any]) -> Plant:
+    return Plant(**values)
+
+
 @dataclass(frozen=True)
 class Plant:
     """A compiled Euler-Lagrange plant.
@@ -227,6 +231,15 @@ class Plant:
                     f"the {self.name} plant's {label} are not finite (a factor or a parameter "
                     "too large for float64?)"
                 )
+        if bridge.is_caller(self.rhs):
+            # Its model is found by the key its parameters end with: held while this plant
+            # lives, whichever plant over it registered the model (a copy outlives its origin).
+            bridge.hold(int(self.params[-1]), self)
+
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        # Copies and pickles go through the constructor: a copy then holds the Python model
+        # as the plant does, and a plant read back is checked like a new one.
+        return _plant_from_fields, ({f.name: getattr(self, f.name) for f in fields(self)},)
 
     @property
     def state_size(self) -> int:

@@ -50,8 +50,8 @@ __all__ = [
     "parameters",
     "raised_since",
     "reraised",
+    "hold",
     "register",
-    "release_with",
     "unregister",
 ]
 
@@ -86,6 +86,9 @@ _last = 0
 # and again (numba's allocator reuses them), and building a view costs more than most models'
 # arithmetic; a view is only ever used during a call, while the kernel guarantees the memory.
 _views: dict[tuple[int, int], np.ndarray] = {}
+# How many live objects hold each model (see hold).
+_holders: dict[int, int] = {}
+_holders_lock = threading.RLock()
 _MAX_VIEWS = 4096
 
 
@@ -155,22 +158,38 @@ def parameters(key: int) -> list[float]:
     return [float(key)]
 
 
-def release_with(key: int, *owners: Any) -> None:
-    """Keep the model registered while any of ``owners`` (a plant, its nominal twin) lives."""
-    alive = [len(owners)]
+def hold(key: int, owner: Any) -> None:
+    """Keep the model of ``key`` registered while ``owner`` lives (and every other holder).
 
-    def release() -> None:
-        alive[0] -= 1
-        if alive[0] == 0:
+    Every plant over the model holds it (``Plant.__post_init__``, which a copy or a
+    ``dataclasses.replace`` also runs), so a copy that outlives the plant it came from still
+    names a model. A key with no model here (a plant unpickled in another process) is left
+    as it is: its call fails there with a message.
+    """
+    with _holders_lock:
+        if key not in _models:
+            return
+        _holders[key] = _holders.get(key, 0) + 1
+    weakref.finalize(owner, _release, key)
+
+
+def _release(key: int) -> None:
+    # A finalizer may run in any thread, and inside hold() of the same thread (a collection
+    # during it): hence a reentrant lock.
+    with _holders_lock:
+        left = _holders.get(key, 0) - 1
+        if left > 0:
+            _holders[key] = left
+        else:
+            _holders.pop(key, None)
             _models.pop(key, None)
-
-    for owner in owners:
-        weakref.finalize(owner, release)
 
 
 def unregister(key: int) -> None:
     """Forget a model whose plant was never made."""
-    _models.pop(key, None)
+    with _holders_lock:
+        _holders.pop(key, None)
+        _models.pop(key, None)
 
 
 _callers: set[int] = set()

@@ -821,8 +821,6 @@ def _assemble(
         if key is not None:
             bridge.unregister(key)
         raise
-    if key is not None:
-        bridge.release_with(key, plant, nominal)
     # Evaluate the right-hand side once: compiles the kernel (numba errors surface here, not
     # deep inside the closed loop) and catches a model that fails on the way from D to v'.
     try:
