@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from .trig import sincos
+
 __all__ = ["Reference", "circle_reference", "figure_eight_reference", "sinusoid_reference"]
 
 
@@ -60,8 +62,7 @@ def circle_kernel(t: float, params: np.ndarray, out: np.ndarray) -> None:
     cx = params[2]
     cy = params[3]
     psi0 = params[4]
-    c = np.cos(omega * t)
-    s = np.sin(omega * t)
+    s, c = sincos(omega * t)
     out[0] = cx + radius * c
     out[1] = cy + radius * s
     out[2] = omega * t + psi0
@@ -115,8 +116,7 @@ def sinusoid_kernel(t: float, params: np.ndarray, out: np.ndarray) -> None:
         amplitude = params[1 + n + i]
         omega = params[1 + 2 * n + i]
         phase = params[1 + 3 * n + i]
-        s = np.sin(omega * t + phase)
-        c = np.cos(omega * t + phase)
+        s, c = sincos(omega * t + phase)
         out[i] = offset + amplitude * s
         out[n + i] = amplitude * omega * c
         out[2 * n + i] = -amplitude * omega * omega * s
@@ -176,10 +176,8 @@ def figure_eight_kernel(t: float, params: np.ndarray, out: np.ndarray) -> None:
     w = params[2]
     cx = params[3]
     cy = params[4]
-    s1 = np.sin(w * t)
-    c1 = np.cos(w * t)
-    s2 = np.sin(2.0 * w * t)
-    c2 = np.cos(2.0 * w * t)
+    s1, c1 = sincos(w * t)
+    s2, c2 = sincos(2.0 * w * t)
     xd = A * w * c1
     yd = 2.0 * B * w * c2
     xdd = -A * w * w * s1

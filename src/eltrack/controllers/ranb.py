@@ -234,7 +234,8 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     out[om + 5] = 1.0 if active else 0.0
     leak = params[_LEAK] if adapt else 0.0
     if not active:
-        for i in range(cs_dot.shape[0]):
+        # A compile-time count: stored inline, where a runtime one becomes a call to memset.
+        for i in range(2 * nn + q + 2):
             cs_dot[i] = 0.0
         if leak == 0.0:
             return OK

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from ..trig import sincos
 from .base import Plant, StateGroup, load_parameter_data
 from .el import el_actuator, el_output
 
@@ -135,7 +136,8 @@ def _disturbance(t, params, i):
     a = params[_DIST + 2 + i]
     b = params[_DIST + 4 + i]
     w = params[_DIST + 6 + i]
-    return o + a * np.sin(w * t) + b * np.cos(w * t)
+    s, c = sincos(w * t)
+    return o + a * s + b * c
 
 
 @njit(cache=True, inline="always")
@@ -149,11 +151,9 @@ def arm2_rhs(t, x, tau, params, xdot):
     a2 = params[_A + 1]
     a3 = params[_A + 2]
     a4 = params[_A + 3]
-    c2 = np.cos(q2)
-    s2 = np.sin(q2)
-    c1 = np.cos(q1)
-    c12 = np.cos(q1 + q2)
-    s12 = np.sin(q1 + q2)
+    s2, c2 = sincos(q2)
+    c1 = sincos(q1)[1]
+    s12, c12 = sincos(q1 + q2)
     d11 = a1 + 2.0 * (a3 * c2 + a4 * s2)
     d12 = a2 + a3 * c2 + a4 * s2
     h = a3 * s2 - a4 * c2
@@ -172,8 +172,7 @@ def arm2_rhs(t, x, tau, params, xdot):
 @njit(cache=True)
 def arm2_inertia(p, params, D):
     """Flat ``D(q)`` (module docstring)."""
-    c2 = np.cos(p[1])
-    s2 = np.sin(p[1])
+    s2, c2 = sincos(p[1])
     a2 = params[_A + 1]
     a3 = params[_A + 2]
     a4 = params[_A + 3]
@@ -187,7 +186,8 @@ def arm2_inertia(p, params, D):
 @njit(cache=True)
 def arm2_coriolis(p, v, params, V):
     """Flat ``V(q, v)``: the Christoffel form plus viscous friction (module docstring)."""
-    h = params[_A + 2] * np.sin(p[1]) - params[_A + 3] * np.cos(p[1])
+    s2, c2 = sincos(p[1])
+    h = params[_A + 2] * s2 - params[_A + 3] * c2
     V[0] = -h * v[1] + params[_FR]
     V[1] = -h * (v[0] + v[1])
     V[2] = h * v[0]
@@ -197,8 +197,9 @@ def arm2_coriolis(p, v, params, V):
 @njit(cache=True)
 def arm2_gravity(p, params, G):
     """``G(q)`` of the vertical-plane arm (module docstring)."""
-    gl = params[_GR + 1] * np.cos(p[0] + p[1]) + params[_GR + 2] * np.sin(p[0] + p[1])
-    G[0] = params[_GR] * np.cos(p[0]) + gl
+    s12, c12 = sincos(p[0] + p[1])
+    gl = params[_GR + 1] * c12 + params[_GR + 2] * s12
+    G[0] = params[_GR] * sincos(p[0])[1] + gl
     G[1] = gl
 
 

@@ -56,6 +56,7 @@ from numba.core.dispatcher import Dispatcher
 from numba.extending import intrinsic
 
 from ..specialize import cacheable, specialize
+from ..trig import sincos
 from . import bridge
 from .base import Plant, StateGroup, check_factors, real_array
 
@@ -113,7 +114,8 @@ def el_acceleration(t, x, tau, params, buf, n, xdot):
         b = params[_PARAMS + 2 * n + i]
         if a != 0.0 or b != 0.0:
             w = params[_PARAMS + 3 * n + i]
-            d += a * np.sin(w * t) + b * np.cos(w * t)
+            sw, cw = sincos(w * t)
+            d += a * sw + b * cw
         xdot[i] = x[n + i]
         xdot[n + i] = tau[i] - f_v * buf[oc + i] - f_g * buf[og + i] - f_dist * d
     # Cholesky D = L L^T in place (L in the lower triangle); n is small, so plain loops beat a

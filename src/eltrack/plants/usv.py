@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from ..trig import sincos
 from .base import Plant, StateGroup, check_factors, load_parameter_data
 
 __all__ = [
@@ -186,10 +187,11 @@ def _sincos_reusing(w, t, w_known, s_known, c_known):
     """``sin(w t), cos(w t)``, reusing the pair already computed for ``w_known`` if equal."""
     if w == w_known:
         return s_known, c_known
-    return np.sin(w * t), np.cos(w * t)
+    return sincos(w * t)
 
 
-@njit(cache=True)
+# Inlined: a call is a barrier that spills every vector register live in the caller.
+@njit(cache=True, inline="always")
 def _disturbance(t, params):
     """Body-frame disturbance ``d_i(t) = o_i + a_i sin(w_i t) + b_i cos(w_i t)``.
 
@@ -197,8 +199,7 @@ def _disturbance(t, params):
     (the C library's sincos had 15-20 % of the closed loop's profile samples).
     """
     o = params[_DIST : _DIST + 12]
-    s0 = np.sin(o[9] * t)
-    c0 = np.cos(o[9] * t)
+    s0, c0 = sincos(o[9] * t)
     s1, c1 = _sincos_reusing(o[10], t, o[9], s0, c0)
     if o[11] == o[9]:
         s2, c2 = s0, c0
@@ -225,8 +226,7 @@ def _coriolis_damping_force(u, v, r, params):
 @njit(cache=True, inline="always")
 def usv_rhs(t, x, tau, params, xdot):
     """Eq. (29) with ``tau_b = J(psi)^T tau``: kinematics and body-frame dynamics."""
-    c = np.cos(x[2])
-    s = np.sin(x[2])
+    s, c = sincos(x[2])
     u = x[3]
     v = x[4]
     r = x[5]
@@ -252,8 +252,7 @@ def body_disturbance(plant: Plant, t: float) -> np.ndarray:
 @njit(cache=True, inline="always")
 def usv_output(x, params, p, v):
     """Generalized coordinates (notes §2): ``p = eta``, ``v = J(psi) nu``."""
-    c = np.cos(x[2])
-    s = np.sin(x[2])
+    s, c = sincos(x[2])
     p[0] = x[0]
     p[1] = x[1]
     p[2] = x[2]
@@ -265,8 +264,7 @@ def usv_output(x, params, p, v):
 @njit(cache=True, inline="always")
 def usv_actuator(x, tau, params, u):
     """Body-frame force by virtual work (notes §2): ``tau_b = J(psi)^T tau_e``."""
-    c = np.cos(x[2])
-    s = np.sin(x[2])
+    s, c = sincos(x[2])
     u[0] = c * tau[0] + s * tau[1]
     u[1] = -s * tau[0] + c * tau[1]
     u[2] = tau[2]
@@ -275,8 +273,7 @@ def usv_actuator(x, tau, params, u):
 @njit(cache=True)
 def _rotation(psi):
     """``J(psi)`` of eq. (29), flat row-major, as a tuple (no allocation in the hot loop)."""
-    c = np.cos(psi)
-    s = np.sin(psi)
+    s, c = sincos(psi)
     return (c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
 
 
@@ -301,8 +298,7 @@ def usv_inertia(p, params, D):
 @njit(cache=True)
 def usv_coriolis(p, v, params, V):
     """Earth-frame ``V_eta = J (C + D) J^T + J M J'^T`` with ``nu = J^T v`` (notes §2)."""
-    c = np.cos(p[2])
-    s = np.sin(p[2])
+    s, c = sincos(p[2])
     J = (c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
     c13, c23, d11, d22, d23, d32, d33 = _entries(
         c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2], params
