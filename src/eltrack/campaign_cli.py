@@ -66,8 +66,12 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
     # the chunks in flight, keep the finished ones, shut the workers down. The cluster's
     # complaints about the tasks it is told to forget are expected then, not news. While the
     # campaign runs, a signal that lands in a finalizer comes here again from outside it
-    # (eltrack.interrupts).
+    # (eltrack.interrupts). The client's event loop reports through tornado's logger what
+    # distributed's own sync() gets wrong when the signal lands before its future exists:
+    # its cancel callback raises NameError on the unassigned future (distributed 2026.11),
+    # printed with a traceback over the command's message.
     logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    logging.getLogger("tornado.application").setLevel(logging.CRITICAL)
     _INTERRUPTED.set()
     raise KeyboardInterrupt
 
@@ -134,6 +138,7 @@ def run_campaign_command(
         )
         return EXIT_INTERRUPTED
     logging.getLogger("distributed").setLevel(logging.ERROR)
+    logging.getLogger("tornado.application").setLevel(logging.NOTSET)
     _INTERRUPTED.clear()
     previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     s = campaign.spec
