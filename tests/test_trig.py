@@ -22,7 +22,7 @@ def _ulps(got, want):
 
 
 @pytest.mark.parametrize("bound", [1.0, 10.0, 1e3, 1e5, 2.0**30])
-def test_sincos_is_within_one_unit_in_the_last_place(bound):
+def test_sincos_is_within_two_units_in_the_last_place_of_numpys(bound):
     rng = np.random.default_rng(int(bound) % 1000)
     x = rng.uniform(-bound, bound, 1_000_000)
     # Arguments at and next to multiples of pi/2, where the reduction cancels most.
@@ -30,10 +30,25 @@ def test_sincos_is_within_one_unit_in_the_last_place(bound):
     x = np.concatenate([x, np.nextafter(k * (np.pi / 2), np.inf), k * (np.pi / 2)])
     s, c = np.empty_like(x), np.empty_like(x)
     _pairs(x, s, c)
-    assert _ulps(s, np.sin(x)).max() <= 1.0
-    assert _ulps(c, np.cos(x)).max() <= 1.0
+    assert _ulps(s, np.sin(x)).max() <= 2.0
+    assert _ulps(c, np.cos(x)).max() <= 2.0
     # The identity holds to round-off, and the signs of the quadrants are right.
     assert np.abs(s * s + c * c - 1.0).max() <= 2.3e-16
+
+
+@pytest.mark.skipif(np.finfo(np.longdouble).nmant < 63, reason="long double is double here")
+def test_sincos_hard_cases_against_long_double():
+    # Found by an independent review: reduced arguments just above 2^-3 and 2^-4 whose sine
+    # lies just below (the rounding of r alone is a unit of the result there), and arguments
+    # next to multiples of pi/2 where numpy's own result is 2 units off.
+    x = np.array([26.578443202781138, 89.59789969059378, 982311731.7796886,
+                  115689413.36222704, 45.553093477052])  # fmt: skip
+    s, c = np.empty_like(x), np.empty_like(x)
+    _pairs(x, s, c)
+    wide = x.astype(np.longdouble)
+    for got, exact in ((s, np.sin(wide)), (c, np.cos(wide))):
+        unit = np.spacing(np.abs(exact.astype(np.float64))).astype(np.longdouble)
+        assert (np.abs(got.astype(np.longdouble) - exact) / unit).max() <= 1.55  # 1.518 found
 
 
 def test_sincos_of_special_and_far_arguments_is_the_c_librarys():

@@ -13,9 +13,13 @@ with π/2 split in three doubles ``hi + lo + lo2``. The first product is subtrac
 fits a double), the other two by fused multiply-adds. On ``|r| <= π/4`` the odd and even
 minimax polynomials of fdlibm's ``__kernel_sin`` and ``__kernel_cos`` (Sun Microsystems,
 1993; degree 13 and 14), the rounding of ``1 - r^2/2`` recovered as fdlibm does, then the
-quadrant ``k mod 4`` swaps and negates. Within one unit in the last place of ``numpy.sin``
-and ``numpy.cos`` for ``|x| < 2^30`` (tests/test_trig.py). Beyond 2^30, and for NaN and
-infinities, the C library's functions (an exact reduction).
+quadrant ``k mod 4`` swaps and negates. For float64 ``|x| < 2^30``: within 1.52 units in the
+last place of the exact value in the hardest cases found (the reduced argument is one double,
+without fdlibm's tail: where ``r`` lies just above a power of two and its sine just below, the
+rounding of ``r`` alone is one unit of the result), and within 2 units of ``numpy.sin`` and
+``numpy.cos``, themselves up to 2 units off near multiples of π/2 (tests/test_trig.py checks
+both, the first against long double). Beyond 2^30, and for NaN and infinities, the C
+library's functions (an exact reduction).
 """
 
 from __future__ import annotations
