@@ -460,14 +460,13 @@ class PythonModel:
         nn = n * n
         p = np.array(x[:n])
         v = np.array(x[n : 2 * n])
-        at = f"at t = {t:.6g} s"
-        D = _checked(self.inertia(p), (n, n), self.name, "inertia", at)
-        V = _checked(self.coriolis(p, v), (n, n), self.name, "coriolis", at)
+        D = _checked(self.inertia(p), (n, n), self.name, "inertia", t=t)
+        V = _checked(self.coriolis(p, v), (n, n), self.name, "coriolis", t=t)
         buf[:nn] = D.ravel()
         buf[nn : nn + n] = V @ v
-        buf[nn + n : nn + 2 * n] = _checked(self.gravity(p), (n,), self.name, "gravity", at)
+        buf[nn + n : nn + 2 * n] = _checked(self.gravity(p), (n,), self.name, "gravity", t=t)
         if self.has_disturbance:
-            d = _checked(self.disturbance(t), (n,), self.name, "disturbance", at)
+            d = _checked(self.disturbance(t), (n,), self.name, "disturbance", t=t)
             buf[nn + 2 * n :] = d
         else:
             buf[nn + 2 * n :] = 0.0
@@ -477,38 +476,55 @@ class PythonModel:
         """``out = factor * D(p)`` flat (the EL view's ``inertia`` kernel)."""
         n = self.n
         p = np.array(p)
-        D = _checked(self.inertia(p), (n, n), self.name, "inertia", f"at p = {p}")
+        D = _checked(self.inertia(p), (n, n), self.name, "inertia", p=p)
         out[:] = factor * D.ravel()
 
     def coriolis_into(self, p: np.ndarray, v: np.ndarray, factor: float, out: np.ndarray) -> None:
         """``out = factor * V(p, v)`` flat (the EL view's ``coriolis`` kernel)."""
         n = self.n
         p, v = np.array(p), np.array(v)
-        V = _checked(self.coriolis(p, v), (n, n), self.name, "coriolis", f"at p = {p}, v = {v}")
+        V = _checked(self.coriolis(p, v), (n, n), self.name, "coriolis", p=p, v=v)
         out[:] = factor * V.ravel()
 
     def gravity_into(self, p: np.ndarray, factor: float, out: np.ndarray) -> None:
         """``out = factor * G(p)`` (the EL view's ``gravity`` kernel)."""
         p = np.array(p)
-        G = _checked(self.gravity(p), (self.n,), self.name, "gravity", f"at p = {p}")
+        G = _checked(self.gravity(p), (self.n,), self.name, "gravity", p=p)
         out[:] = factor * G
 
 
-def _checked(value: Any, shape: tuple[int, ...], plant: str, what: str, where: str) -> np.ndarray:
+def _checked(
+    value: Any,
+    shape: tuple[int, ...],
+    plant: str,
+    what: str,
+    t: float | None = None,
+    p: np.ndarray | None = None,
+    v: np.ndarray | None = None,
+) -> np.ndarray:
     """``value`` as a float64 array of ``shape``, or a ValueError naming the term and where
-    (``"at t = 1.2 s"``, ``"at p = [...]"``)."""
+    (``at t = 1.2 s`` or ``at p = [...]``, ``v = [...]``)."""
     try:
         arr = real_array(value)
     except (TypeError, ValueError):
         raise ValueError(
-            f"plant {plant!r}: {what} returned {type(value).__name__} {where}, not an array of "
-            "real numbers"
+            f"plant {plant!r}: {what} returned {type(value).__name__} {_where(t, p, v)}, not an "
+            "array of real numbers"
         ) from None
     if arr.shape != shape:
         raise ValueError(
-            f"plant {plant!r}: {what} returned shape {arr.shape} {where}, expected {shape}"
+            f"plant {plant!r}: {what} returned shape {arr.shape} {_where(t, p, v)}, "
+            f"expected {shape}"
         )
     return arr
+
+
+def _where(t: float | None, p: np.ndarray | None, v: np.ndarray | None) -> str:
+    # Formatted only for a message: an array's text costs about 70 us, and the checks run at
+    # every call of the model.
+    if t is not None:
+        return f"at t = {t:.6g} s"
+    return f"at p = {p}" + ("" if v is None else f", v = {v}")
 
 
 class FunctionModel(PythonModel):
