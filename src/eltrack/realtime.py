@@ -25,6 +25,8 @@ from .controllers.base import (
     OK,
     STATUS_MESSAGES,
     Controller,
+    number,
+    positive_number,
 )
 from .plants import bridge
 from .plants.base import vector
@@ -82,23 +84,6 @@ def _compiled_step(
     kernels = (reference_kernel, controller_kernel, controller_monitor)
     # Without the GIL: the caller's other threads (I/O, logging) run during a step.
     return njit(cache=cacheable(kernels), nogil=True)(specialize(_step_template, space))
-
-
-def _number(value: Any, label: str) -> float:
-    # A bool or a string would convert (True -> 1.0, "0.5" -> 0.5); neither is a time.
-    if isinstance(value, (bool, np.bool_, str, bytes)) or np.ndim(value) != 0:
-        raise ValueError(f"{label} must be a number, got {value!r}")
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{label} must be a number, got {value!r}") from None
-
-
-def _positive(value: Any, label: str) -> float:
-    value = _number(value, label)
-    if not (np.isfinite(value) and value > 0.0):
-        raise ValueError(f"{label} must be positive, got {value}")
-    return value
 
 
 class ControllerStoppedError(RuntimeError):
@@ -178,7 +163,7 @@ class ControllerStepper:
 
     @dt.setter
     def dt(self, value: float) -> None:
-        self._dt = _positive(value, "dt")
+        self._dt = positive_number(value, "dt")
 
     @property
     def state(self) -> np.ndarray:
@@ -219,7 +204,7 @@ class ControllerStepper:
             The law cannot produce a bounded force here; the estimates are left unchanged.
         """
         n = self.controller.n
-        t = _number(t, "t")
+        t = number(t, "t")
         if not np.isfinite(t):
             raise ValueError(f"t is not finite: {t}")
         if not t > self._last_t:

@@ -35,6 +35,8 @@ __all__ = [
     "no_monitor",
     "gain_matrix",
     "input_scale_matrix",
+    "number",
+    "positive_number",
     "StateBlock",
     "MONITORS",
     "STATUS_MESSAGES",
@@ -190,6 +192,29 @@ class Controller:
             )
         self.monitor(np.ascontiguousarray(state, float), self.params, out)
         return int(status), tau, sdot, out
+
+
+def number(value: Any, label: str) -> float:
+    """``value`` as a float, or a ValueError naming ``label``.
+
+    A bool, a string or an array is refused although each would convert (True to 1.0, "0.5"
+    to 0.5): none of them is what a gain or a time is given as, and numpy's own message would
+    not name the argument.
+    """
+    if isinstance(value, (bool, np.bool_, str, bytes)) or np.ndim(value) != 0:
+        raise ValueError(f"{label} must be a number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label} must be a number, got {value!r}") from None
+
+
+def positive_number(value: Any, label: str) -> float:
+    """:func:`number`, finite and above zero."""
+    value = number(value, label)
+    if not (np.isfinite(value) and value > 0.0):
+        raise ValueError(f"{label} must be positive, got {value}")
+    return value
 
 
 def gain_matrix(value: float | np.ndarray, n: int, label: str, spd: bool = True) -> np.ndarray:

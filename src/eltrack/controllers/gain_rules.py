@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import gain_matrix
+from .base import gain_matrix, positive_number
 
 __all__ = [
     "backstepping_polynomial",
@@ -32,13 +32,6 @@ __all__ = [
     "matched_pid_gains",
     "matched_sliding_gains",
 ]
-
-
-def _positive(label: str, value: float) -> float:
-    value = float(value)
-    if not (np.isfinite(value) and value > 0.0):
-        raise ValueError(f"{label} must be positive, got {value}")
-    return value
 
 
 def backstepping_polynomial(k1: float, k2: float) -> tuple[float, float, float]:
@@ -55,8 +48,8 @@ def backstepping_polynomial(k1: float, k2: float) -> tuple[float, float, float]:
         ``(1, a1, a0)`` with ``s^2 + a1 s + a0`` the characteristic polynomial of
         ``ë + a1 ė + a0 e = 0``.
     """
-    k1 = _positive("K1", k1)
-    k2 = _positive("K2", k2)
+    k1 = positive_number(k1, "K1")
+    k2 = positive_number(k2, "K2")
     return 1.0, k1 + k2, 1.0 + k1 * k2
 
 
@@ -88,7 +81,7 @@ def matched_sliding_gains(k1: float, k2: float) -> dict[str, float]:
     :mod:`eltrack.controllers.sliding_mode`) the linear part is exactly the paper's
     ``ż1 = -k1 z1 + z2, ż2 = -z1 - k2 z2``: ``Lambda = k1``, ``K = k2``.
     """
-    return {"Lambda": _positive("K1", k1), "K": _positive("K2", k2)}
+    return {"Lambda": positive_number(k1, "K1"), "K": positive_number(k2, "K2")}
 
 
 def input_scale(value: str | float | np.ndarray, nominal_inverse_inertia: np.ndarray, n: int,

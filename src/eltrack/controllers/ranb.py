@@ -19,7 +19,16 @@ from numba import njit
 from ..linalg import dot_at, invert, invert_at, matvec_at, norm2_at
 from ..nn.rbf import RBFNetwork, padded_nodes, rbf_features
 from ..specialize import specialize
-from .base import LOOP_GAIN, OK, SINGULAR_C2, Controller, StateBlock, gain_matrix
+from .base import (
+    LOOP_GAIN,
+    OK,
+    SINGULAR_C2,
+    Controller,
+    StateBlock,
+    gain_matrix,
+    number,
+    positive_number,
+)
 
 __all__ = ["loop_root", "ranb_controller", "ranb_kernel", "ranb_monitor", "solve_loop"]
 
@@ -327,16 +336,6 @@ def ranb_kernel(n: int, q: int) -> Any:
     return njit(cache=True, inline="always")(template)
 
 
-def _scalar(value: Any, label: str) -> float:
-    # A number, not an array or None: numpy's own message would not name the argument.
-    if isinstance(value, bool) or np.ndim(value) != 0:
-        raise ValueError(f"{label} must be a number, got {value!r}")
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{label} must be a number, got {value!r}") from None
-
-
 def ranb_controller(
     n: int,
     network: RBFNetwork,
@@ -409,21 +408,18 @@ def ranb_controller(
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
-    sigma, gamma_tau, gamma_d = (
-        _scalar(sigma, "sigma"), _scalar(gamma_tau, "gamma_tau"), _scalar(gamma_d, "gamma_d")
-    )  # fmt: skip
-    loop_guard, leakage = _scalar(loop_guard, "loop_guard"), _scalar(leakage, "leakage")
-    c2_bound = _scalar(c2_bound, "c2_bound")
-    lambda_tau_init = _scalar(lambda_tau_init, "lambda_tau_init")
-    lambda_d_init = _scalar(lambda_d_init, "lambda_d_init")
-    rcond_min = _scalar(rcond_min, "rcond_min")
+    sigma = positive_number(sigma, "sigma")
+    gamma_tau = positive_number(gamma_tau, "gamma_tau")
+    gamma_d = positive_number(gamma_d, "gamma_d")
+    loop_guard, leakage = number(loop_guard, "loop_guard"), number(leakage, "leakage")
+    c2_bound = number(c2_bound, "c2_bound")
+    lambda_tau_init = number(lambda_tau_init, "lambda_tau_init")
+    lambda_d_init = number(lambda_d_init, "lambda_d_init")
+    rcond_min = number(rcond_min, "rcond_min")
     if not (np.isfinite(rcond_min) and 0.0 <= rcond_min < 1.0):
         raise ValueError(f"rcond_min must be in [0, 1), got {rcond_min}")
     if network.input_size != 2 * n:
         raise ValueError(f"RBF input size {network.input_size} != 2n = {2 * n} (Z = [p; v])")
-    for label, value in (("sigma", sigma), ("gamma_tau", gamma_tau), ("gamma_d", gamma_d)):
-        if not (np.isfinite(value) and value > 0.0):
-            raise ValueError(f"{label} must be positive, got {value}")
     if not (np.isfinite(loop_guard) and 0.0 <= loop_guard < 1.0):
         raise ValueError(f"loop_guard must be 0 (off) or in (0, 1), got {loop_guard}")
     if not (np.isfinite(leakage) and leakage >= 0.0):
