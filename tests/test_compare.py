@@ -12,7 +12,13 @@ import pytest
 from typer.testing import CliRunner
 
 from eltrack.cli import app
-from eltrack.compare import CONTROLLERS, compare, comparison_scenario, parse_controller_names
+from eltrack.compare import (
+    CONTROLLERS,
+    compare,
+    comparison_scenario,
+    comparison_scenarios,
+    parse_controller_names,
+)
 from eltrack.metrics import METRIC_NAMES
 from eltrack.nn.rbf import RBFNetwork
 from eltrack.scenario import ScenarioError, load_scenario
@@ -151,6 +157,25 @@ def test_a_controller_the_plant_has_no_model_for_is_a_row(tmp_path, monkeypatch)
     assert status["pid"] == "ok"
     assert result.runs[0].dataset is None
     assert all(result.rows()[0][k] is None for k in METRIC_NAMES)
+
+
+def test_a_prepared_comparison_is_not_prepared_again(monkeypatch):
+    # The command checks the controllers before it runs them and hands over what it checked:
+    # each controller is then built once for its run, not again for the check.
+    sc = load_scenario("paper_usv", {**SHORT, "simulation.horizon": 0.05})
+    names = ["ranb", "pid"]
+    prepared = comparison_scenarios(sc, names)
+    direct = compare(sc, names)
+
+    def unprepared(*args, **kwargs):
+        raise AssertionError("prepared again")
+
+    monkeypatch.setattr("eltrack.compare.comparison_scenarios", unprepared)
+    again = compare(sc, names, prepared=prepared)
+    assert [r.name for r in again.runs] == names
+    assert again.rows() == direct.rows()
+    with pytest.raises(ValueError, match="prepared: holds no scenario for computed_torque"):
+        compare(sc, ["ranb", "computed_torque"], prepared=prepared)
 
 
 @pytest.mark.parametrize(

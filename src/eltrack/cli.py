@@ -329,7 +329,7 @@ def compare(
         overrides = parse_overrides(set_ or [])
         sc = load_scenario(scenario, overrides)
         names = parse_controller_names(controllers)
-        comparison_scenarios(sc, names)
+        prepared = comparison_scenarios(sc, names)
     except (ScenarioError, ValueError, FileNotFoundError) as exc:
         raise _fail(str(exc)) from None
     folder = out or _default_folder(Path("out") / "compare", sc.name, overrides)
@@ -340,7 +340,9 @@ def compare(
         def update(name: str, fraction: float) -> None:
             progress.update(task, completed=fraction, description=name)
 
-        result, stop = kept_on_interrupt(run_comparison, sc, names, progress=update)
+        result, stop = kept_on_interrupt(
+            run_comparison, sc, names, progress=update, prepared=prepared
+        )
         progress.update(task, description="writing results")
         with _writing(folder):
             written = result.write(folder)

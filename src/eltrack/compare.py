@@ -600,6 +600,7 @@ def compare(
     scenario: Scenario,
     controllers: Sequence[str] | str | None = None,
     progress: Callable[[str, float], None] | None = None,
+    prepared: tuple[BaselinesConfig, dict[str, list[str]], dict[str, Any]] | None = None,
 ) -> Comparison:
     """Run each controller on ``scenario``.
 
@@ -612,6 +613,10 @@ def compare(
         A subset of :data:`CONTROLLERS` (list or comma-separated); default: all of them.
     progress : callable, optional
         ``progress(name, fraction)`` while each controller runs.
+    prepared : tuple, optional
+        What :func:`comparison_scenarios` returned for this scenario and these controllers,
+        when the caller has checked them already: each controller is then not built again
+        before its run (a URDF plant's build takes a tenth of a second).
 
     Returns
     -------
@@ -627,7 +632,12 @@ def compare(
         one up to the interrupt.
     """
     names = parse_controller_names(controllers)
-    baselines, filled, scenarios = comparison_scenarios(scenario, names)
+    if prepared is None:
+        prepared = comparison_scenarios(scenario, names)
+    baselines, filled, scenarios = prepared
+    missing = [name for name in names if name not in scenarios]
+    if missing:
+        raise ValueError(f"prepared: holds no scenario for {', '.join(missing)}")
     result = Comparison(scenario, baselines=baselines, filled=filled)
     for name in names:
         sc = scenarios[name]
