@@ -11,6 +11,7 @@ from eltrack.metrics import METRIC_NAMES, compute_metrics, run_metrics
 from eltrack.result import make_dataset
 from eltrack.sim.batch import run_batch, simulate_batch
 from eltrack.sim.closed_loop import build_closed_loop
+from eltrack.sim.simulate import run_loop
 
 HORIZON = 2.0
 DT = 1e-3
@@ -111,6 +112,33 @@ def test_runs_with_other_shapes_form_their_own_group(components):
     reference = simulate(*small, dt=DT, horizon=HORIZON)
     _same_metrics(run_metrics(runs[1]), compute_metrics(reference))
     assert runs[1].y_final.shape != runs[0].y_final.shape
+
+
+def test_the_batch_drives_each_run_with_the_single_runs_compiled_driver(components):
+    # One specialization of the closed loop's driver for both: the batch compiles it (or
+    # loads it from the disk cache) as a single run does, before its own kernel, and never a
+    # second copy typed on a literal start index.
+    plant, reference, controller = components[0]
+    loop = build_closed_loop(plant, reference, controller)
+    y0 = np.concatenate([plant.initial_state, controller.initial_state])
+    for threads in (1, 2):
+        runs, _ = run_batch(
+            loop,
+            [plant.params],
+            [reference.params],
+            [controller.params],
+            [y0],
+            plant.actuator_size,
+            DT,
+            20,
+            1.0,
+            threads=threads,
+        )
+        assert runs[0].status == OK and runs[0].k_done == 21
+    raw = run_loop(loop, plant, reference, controller, DT, 20, 1)
+    assert raw.status == OK
+    assert len(loop.advance.signatures) == 1
+    assert np.array_equal(raw.y[-1], runs[0].y_final)
 
 
 def test_run_batch_rejects_arrays_that_do_not_stack(components):

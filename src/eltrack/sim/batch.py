@@ -68,9 +68,11 @@ def _batch_template(
         aux = np.zeros(AUX)
         work = np.zeros((WORK_ROWS, NY))
         args = (P[r], R[r], C[r], scratch, aux)
+        # A typed zero, not the literal: the driver's signature is then a single run's, so
+        # the batch reuses its compiled (or disk-cached) driver instead of a second one.
         status, k_next = advance(
             y,
-            0,
+            np.int64(0),
             n_steps + 1,
             n_steps,
             dt,
@@ -385,9 +387,37 @@ def run_batch(
             # the end. A run is long (a horizon of steps), so handing out each costs nothing.
             previous_chunk = numba.set_parallel_chunksize(1)
         if loop.compiled and not kernel.signatures:
-            # An empty batch has the argument types of every later call: it compiles
-            # the kernel (and the closed loop under it) without running a step.
             start = _time.perf_counter()
+            # The closed loop's driver first, called for no sample as a single run compiles
+            # it (or loads it from the disk cache), then the kernel around it. Compiled
+            # inside the kernel's own compile instead, the same driver took 55-75 s rather
+            # than 20-25 s from an empty cache on Python 3.11: numba inlines by deep-copying
+            # IR, and at that depth of the interpreter's frame stack the copy's recursion
+            # kept crossing the end of a stack chunk, which CPython 3.11 maps and unmaps
+            # again at every crossing (CPython issue 142183, fixed in later versions; 4.1
+            # million page faults against 0.2 million). docs/performance.md has the figures.
+            loop.advance(
+                np.zeros(loop.ny),
+                0,
+                0,
+                steps,
+                float(dt),
+                stride64,
+                float(t_late),
+                (
+                    np.zeros(P.shape[1]),
+                    np.zeros(R.shape[1]),
+                    np.zeros(C.shape[1]),
+                    np.zeros(loop.scratch_size),
+                    np.zeros(loop.layout.size),
+                ),
+                np.zeros((WORK_ROWS, loop.ny)),
+                np.empty((1, loop.ny)),
+                np.empty((1, loop.layout.size)),
+                new_accumulators(nu),
+            )
+            # An empty batch has the argument types of every later call: it compiles
+            # the kernel without running a step.
             kernel(
                 P[:0],
                 R[:0],
