@@ -7,6 +7,7 @@ import logging
 import os
 import signal
 import sys
+import threading
 import time
 import weakref
 
@@ -114,6 +115,23 @@ def test_a_ctrl_c_handled_inside_a_finalizer_is_raised_outside_it(finalize, capf
     # the campaign's main thread, so the signal can be handled there (seen: one Ctrl-C in
     # eight lost by the command).
     waited = _seconds_to_interrupt(signal.default_int_handler, finalize)
+    assert waited is not None and waited < 0.5
+    assert "Exception ignored" not in capfd.readouterr().err
+
+
+def test_an_interrupt_redelivered_while_the_hook_still_runs_is_not_lost(monkeypatch, capfd):
+    # The hook starts the thread that redelivers the interrupt; on a loaded machine the main
+    # thread can still be inside that start when the 10 ms are up, and an exception raised in
+    # the hook is dropped as well (seen once in a test run: "Exception ignored in
+    # sys.unraisablehook", and the campaign ran on). Here the start always outlasts them.
+    class SlowStart(threading.Timer):
+        def start(self) -> None:
+            super().start()
+            if threading.current_thread() is threading.main_thread():
+                time.sleep(0.05)
+
+    monkeypatch.setattr(threading, "Timer", SlowStart)
+    waited = _seconds_to_interrupt(signal.default_int_handler)
     assert waited is not None and waited < 0.5
     assert "Exception ignored" not in capfd.readouterr().err
 

@@ -142,8 +142,9 @@ def interrupts_outside_finalizers() -> Iterator[None]:
     in the command, which then finished the campaign (or, when the same signal had stopped
     the workers, waited for them for ever). Python reports each such exception to
     :func:`sys.unraisablehook`; during the block, a KeyboardInterrupt that reaches it is not
-    printed, and SIGINT's handler runs again 10 ms later, when the main thread is (most
-    likely) out of the finalizer; if not, the same happens again. One still due when the
+    printed, and SIGINT's handler runs again 10 ms later (or later still, until the main
+    thread has left the hook), when the main thread is (most likely) out of the finalizer; if
+    not, the same happens again. One still due when the
     block ends runs then, so it never reaches code after the block. Other reports go to the
     hook that was there before.
     """
@@ -152,13 +153,26 @@ def interrupts_outside_finalizers() -> Iterator[None]:
         return
     previous = sys.unraisablehook
     lock = threading.Lock()
-    state = {"due": False, "open": True}
+    state = {"due": False, "open": True, "in_hook": 0}
+
+    def later() -> None:
+        timer = threading.Timer(0.01, fire)
+        timer.daemon = True
+        timer.start()
 
     def fire() -> None:
         with lock:
             if not (state["open"] and state["due"]):
                 return
-            state["due"] = False
+            # Not while the main thread is still in the hook below: an exception raised
+            # there is dropped too ("Exception ignored in sys.unraisablehook"), and was, when
+            # a loaded machine kept the main thread in the hook's thread start for 10 ms.
+            waiting = state["in_hook"] > 0
+            if not waiting:
+                state["due"] = False
+        if waiting:
+            later()
+            return
         # Marks SIGINT as arrived; the main thread runs its handler at its next check.
         _thread.interrupt_main(signal.SIGINT)
 
@@ -167,12 +181,15 @@ def interrupts_outside_finalizers() -> Iterator[None]:
             previous(unraisable)
             return
         # Not from here: this hook is itself called inside the finalizer's frame, where a
-        # handler's exception would be dropped again.
-        with lock:
-            state["due"] = True
-        timer = threading.Timer(0.01, fire)
-        timer.daemon = True
-        timer.start()
+        # handler's exception would be dropped again. A plain store first (no call, so no
+        # handler can run before it); undone last, whatever happens in between.
+        state["in_hook"] += 1
+        try:
+            with lock:
+                state["due"] = True
+            later()
+        finally:
+            state["in_hook"] -= 1
 
     sys.unraisablehook = redeliver
     try:
