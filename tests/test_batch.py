@@ -138,6 +138,8 @@ def test_the_batch_drives_each_run_with_the_single_runs_compiled_driver(componen
     raw = run_loop(loop, plant, reference, controller, DT, 20, 1)
     assert raw.status == OK
     assert len(loop.advance.signatures) == 1
+    # ...and one of the right-hand side, which compile_driver compiles first on its own.
+    assert len(loop.rhs.signatures) == 1
     assert np.array_equal(raw.y[-1], runs[0].y_final)
 
 

@@ -39,7 +39,13 @@ from ..plants import bridge
 from ..plants.base import Plant
 from ..references import Reference
 from ..specialize import specialize
-from .closed_loop import ClosedLoop, accumulator_size, build_closed_loop, new_accumulators
+from .closed_loop import (
+    ClosedLoop,
+    accumulator_size,
+    build_closed_loop,
+    compile_driver,
+    new_accumulators,
+)
 from .simulate import RawRun, late_window_start, run_loop, steps_for
 
 __all__ = ["BatchRun", "BatchTimings", "batch_kernel", "run_batch", "simulate_batch"]
@@ -388,18 +394,13 @@ def run_batch(
             previous_chunk = numba.set_parallel_chunksize(1)
         if loop.compiled and not kernel.signatures:
             start = _time.perf_counter()
-            # The closed loop's driver first, called for no sample as a single run compiles
-            # it (or loads it from the disk cache), then the kernel around it. Compiled
-            # inside the kernel's own compile instead, the same driver took 55-75 s rather
-            # than 20-25 s from an empty cache on Python 3.11: numba inlines by deep-copying
-            # IR, and at that depth of the interpreter's frame stack the copy's recursion
-            # kept crossing the end of a stack chunk, which CPython 3.11 maps and unmaps
-            # again at every crossing (CPython issue 142183, fixed in later versions; 4.1
-            # million page faults against 0.2 million). docs/performance.md has the figures.
-            loop.advance(
+            # The closed loop's driver first, as a single run has it ready (or loads it from
+            # the disk cache), then the kernel around it. Compiled inside the kernel's own
+            # compile instead, the driver took 55-75 s rather than 20-25 s from an empty
+            # cache on Python 3.11 (compile_driver says why).
+            compile_driver(
+                loop,
                 np.zeros(loop.ny),
-                0,
-                0,
                 steps,
                 float(dt),
                 stride64,

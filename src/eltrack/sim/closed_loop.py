@@ -22,7 +22,7 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, typeof
 
 from ..controllers.base import MONITORS, NONFINITE_CONTROL, NONFINITE_STATE, OK, Controller
 from ..plants import bridge
@@ -33,7 +33,14 @@ from .borrow import borrow
 from .rk4 import make_rk4_step, rk4_step_template
 from .stack import stack_array
 
-__all__ = ["AuxLayout", "ClosedLoop", "build_closed_loop", "accumulate", "new_accumulators"]
+__all__ = [
+    "AuxLayout",
+    "ClosedLoop",
+    "build_closed_loop",
+    "accumulate",
+    "compile_driver",
+    "new_accumulators",
+]
 
 N_MONITORS = len(MONITORS)
 
@@ -289,6 +296,36 @@ def build_closed_loop(
         controller.work_size,
         bool(compiled),
     )
+
+
+def compile_driver(
+    loop: ClosedLoop,
+    y: np.ndarray,
+    n_steps: int,
+    dt: float,
+    record_every: int,
+    t_late: float,
+    args: tuple[np.ndarray, ...],
+    work: np.ndarray,
+    rec_y: np.ndarray,
+    rec_aux: np.ndarray,
+    acc: np.ndarray,
+) -> None:
+    """Have the loop's driver ready for these arguments' types: compiled, or loaded from
+    numba's disk cache. Runs no sample and writes nothing.
+
+    The right-hand side is compiled first, from this frame, then the driver over it. Compiled
+    from inside the driver's compile, at the depth of the interpreter's frame stack that
+    reaches, the same function took 20-22 s instead of 13-14 s from an empty cache (and 55-66 s
+    under a batch kernel's compile): numba inlines by deep-copying IR, and CPython 3.11 maps
+    and unmaps a frame-stack chunk each time that recursion crosses a chunk's end (CPython
+    issue 142183; docs/performance.md, "the batch kernel's compile").
+    """
+    if loop.compiled and not loop.rhs.signatures:
+        # The types the driver's RK4 stages pass: the time, the state and a row of its work
+        # array (both one-dimensional, C-contiguous float64, as y is), and the arguments.
+        loop.rhs.compile((typeof(0.0), typeof(y), typeof(y), typeof(args)))
+    loop.advance(y, 0, 0, n_steps, dt, record_every, t_late, args, work, rec_y, rec_aux, acc)
 
 
 # Globals of the driver templates below, bound per composition by ``specialize``; these

@@ -15,7 +15,7 @@ from ..plants import bridge
 from ..plants.base import Plant
 from ..references import Reference
 from ..result import make_dataset, step_location
-from .closed_loop import ClosedLoop, build_closed_loop, new_accumulators
+from .closed_loop import ClosedLoop, build_closed_loop, compile_driver, new_accumulators
 
 __all__ = [
     "RawRun",
@@ -145,7 +145,7 @@ def run_loop(
     t_late = late_window_start(n_steps * dt, late_start)
 
     compile_start = _time.perf_counter()
-    loop.advance(y, 0, 0, n_steps, dt, record_every, t_late, args, work, rec_y, rec_aux, acc)
+    compile_driver(loop, y, n_steps, dt, record_every, t_late, args, work, rec_y, rec_aux, acc)
     compile_s = _time.perf_counter() - compile_start
 
     total = n_steps + 1
