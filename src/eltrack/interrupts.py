@@ -144,9 +144,8 @@ def interrupts_outside_finalizers() -> Iterator[None]:
     :func:`sys.unraisablehook`; during the block, a KeyboardInterrupt that reaches it is not
     printed, and SIGINT's handler runs again 10 ms later (or later still, until the main
     thread has left the hook), when the main thread is (most likely) out of the finalizer; if
-    not, the same happens again. One still due when the
-    block ends runs then, so it never reaches code after the block. Other reports go to the
-    hook that was there before.
+    not, the same happens again. One still due when the block ends runs then, so it never
+    reaches code after the block. Other reports go to the hook that was there before.
     """
     if not _in_main_thread():
         yield
