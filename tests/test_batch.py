@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -141,6 +143,20 @@ def test_the_batch_drives_each_run_with_the_single_runs_compiled_driver(componen
     # ...and one of the right-hand side, which compile_driver compiles first on its own.
     assert len(loop.rhs.signatures) == 1
     assert np.array_equal(raw.y[-1], runs[0].y_final)
+
+
+def test_read_only_parameters_compile_no_second_right_hand_side(components):
+    # The driver passes borrowed (writable) views to the right-hand side whatever the
+    # caller's arrays are: compiled first, it must be compiled for those, not for the
+    # caller's read-only type, which would compile it a second time under the driver.
+    plant, reference, controller = components[1]
+    params = plant.params.copy()
+    params.setflags(write=False)
+    plant = dataclasses.replace(plant, params=params)
+    loop = build_closed_loop(plant, reference, controller)
+    raw = run_loop(loop, plant, reference, controller, DT, 20, 1)
+    assert raw.status == OK
+    assert len(loop.rhs.signatures) == 1
 
 
 def test_run_batch_rejects_arrays_that_do_not_stack(components):

@@ -136,6 +136,36 @@ def test_an_interrupt_redelivered_while_the_hook_still_runs_is_not_lost(monkeypa
     assert "Exception ignored" not in capfd.readouterr().err
 
 
+def test_an_interrupt_redelivered_while_the_hook_reports_another_error_is_not_lost(
+    monkeypatch, capfd
+):
+    # Right after the dropped Ctrl-C, another finalizer fails, and the hook that was there
+    # before (pytest's, rich's redirected stderr in the command) takes its time to report it:
+    # the redelivery must wait for that too.
+    def slow_report(unraisable) -> None:
+        deadline = time.monotonic() + 0.05
+        while time.monotonic() < deadline:
+            pass
+        sys.stderr.write(f"reported {unraisable.exc_type.__name__}\n")
+
+    class _Failing:
+        def __del__(self) -> None:
+            raise ValueError("another finalizer's error")
+
+    monkeypatch.setattr(sys, "unraisablehook", slow_report)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt), interrupts_outside_finalizers():
+            _Finalized()
+            _Failing()
+            _busy(1.0)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    err = capfd.readouterr().err
+    assert "reported ValueError" in err
+    assert "Exception ignored" not in err
+
+
 def test_an_interrupt_due_when_the_block_ends_is_raised_by_the_block():
     # A local's finalizer runs as the function returns, inside the decorator: the
     # KeyboardInterrupt must come from the call, not later in the caller's code.

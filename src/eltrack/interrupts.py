@@ -176,14 +176,16 @@ def interrupts_outside_finalizers() -> Iterator[None]:
         _thread.interrupt_main(signal.SIGINT)
 
     def redeliver(unraisable: Any) -> None:
-        if not issubclass(unraisable.exc_type, KeyboardInterrupt):
-            previous(unraisable)
-            return
-        # Not from here: this hook is itself called inside the finalizer's frame, where a
-        # handler's exception would be dropped again. A plain store first (no call, so no
-        # handler can run before it); undone last, whatever happens in between.
+        # A plain store first (no call, so no handler can run before it); undone last,
+        # whatever happens in between. The whole hook counts, the previous hook's printing of
+        # another finalizer's error too (Python code, under rich's redirected stderr).
         state["in_hook"] += 1
         try:
+            if not issubclass(unraisable.exc_type, KeyboardInterrupt):
+                previous(unraisable)
+                return
+            # Not from here: this hook is itself called inside the finalizer's frame, where
+            # a handler's exception would be dropped again.
             with lock:
                 state["due"] = True
             later()

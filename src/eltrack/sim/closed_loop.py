@@ -22,7 +22,7 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
-from numba import njit, typeof
+from numba import njit, types
 
 from ..controllers.base import MONITORS, NONFINITE_CONTROL, NONFINITE_STATE, OK, Controller
 from ..plants import bridge
@@ -322,9 +322,15 @@ def compile_driver(
     issue 142183; docs/performance.md, "the batch kernel's compile").
     """
     if loop.compiled and not loop.rhs.signatures:
-        # The types the driver's RK4 stages pass: the time, the state and a row of its work
-        # array (both one-dimensional, C-contiguous float64, as y is), and the arguments.
-        loop.rhs.compile((typeof(0.0), typeof(y), typeof(y), typeof(args)))
+        # The types the driver's RK4 stages pass, whatever the caller's arrays are (read-only,
+        # say): the driver hands on borrowed views (eltrack.sim.borrow), writable C-contiguous
+        # float64 arrays of the same dimensions.
+        def view(a: np.ndarray) -> types.Array:
+            return types.Array(types.float64, np.ndim(a), "C")
+
+        loop.rhs.compile(
+            (types.float64, view(y), view(y), types.Tuple(tuple(view(a) for a in args)))
+        )
     loop.advance(y, 0, 0, n_steps, dt, record_every, t_late, args, work, rec_y, rec_aux, acc)
 
 
