@@ -96,6 +96,29 @@ def _late_mask(ds):
     return ds.time.values >= ds.attrs["late_start"] - 1e-12
 
 
+def test_parameters_of_any_numeric_array_are_read_as_their_values():
+    # The driver reads parameters through float64 views of their memory: an int, float32 or
+    # strided array handed to a component must be taken as its values, not its bytes.
+    sc = load_scenario("paper_usv", {"simulation.horizon": 0.2})
+    plant, reference, controller = sc.build()
+    rounded = plant.params.astype(np.float32)
+    odd = (
+        dataclasses.replace(plant, params=rounded),
+        dataclasses.replace(reference, params=np.repeat(reference.params, 2)[::2]),
+        dataclasses.replace(controller, params=np.repeat(controller.params, 2)[::2]),
+    )
+    plain = (
+        dataclasses.replace(plant, params=rounded.astype(np.float64)),
+        reference,
+        controller,
+    )
+    assert all(c.params.dtype == np.float64 and c.params.flags.c_contiguous for c in odd)
+    got = simulate(*odd, dt=1e-3, horizon=0.2)
+    expected = simulate(*plain, dt=1e-3, horizon=0.2)
+    assert got.attrs["status_code"] == OK
+    np.testing.assert_array_equal(got["eta"].values, expected["eta"].values)
+
+
 def test_a_run_stopped_before_the_window_reports_it_empty():
     from eltrack import compute_metrics, load_scenario, run_scenario
 

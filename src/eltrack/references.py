@@ -39,6 +39,10 @@ class Reference:
     params: np.ndarray
     kernel: Any
 
+    def __post_init__(self) -> None:
+        # As a plant's: float64 and contiguous, as the compiled driver reads it (Plant).
+        object.__setattr__(self, "params", np.ascontiguousarray(self.params, dtype=np.float64))
+
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Evaluate ``(p_d, p_d', p_d'')`` at time ``t``."""
         out = np.empty(3 * self.n)

@@ -142,6 +142,10 @@ class Controller:
     monitor: Any = no_monitor
     keep: tuple = field(default=(), repr=False, compare=False)
 
+    def __post_init__(self) -> None:
+        # As a plant's: float64 and contiguous, as the compiled driver reads it (Plant).
+        object.__setattr__(self, "params", np.ascontiguousarray(self.params, dtype=np.float64))
+
     @property
     def state_size(self) -> int:
         """Length of the controller state."""

@@ -218,6 +218,10 @@ class Plant:
     metadata: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        # The compiled driver reads every parameter vector through a float64 view of its
+        # memory (eltrack.sim.borrow): an int, float32 or strided array would be misread.
+        # Already such an array (every built-in plant's), it is kept as is, not copied.
+        object.__setattr__(self, "params", np.ascontiguousarray(self.params, dtype=np.float64))
         # A factor or a parameter large enough to overflow float64 (a mass factor of 1e308)
         # makes an infinite model, which would run and stop for a reason that hides it.
         for label, values in (
