@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from .plants.base import vector
 from .trig import sincos
 
 __all__ = ["Reference", "circle_reference", "figure_eight_reference", "sinusoid_reference"]
@@ -41,7 +42,10 @@ class Reference:
 
     def __post_init__(self) -> None:
         # As a plant's: float64 and contiguous, as the compiled driver reads it (Plant).
-        object.__setattr__(self, "params", np.ascontiguousarray(self.params, dtype=np.float64))
+        params = vector(
+            self.params, np.size(self.params), f"the {self.name} reference's parameters"
+        )
+        object.__setattr__(self, "params", params)
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Evaluate ``(p_d, p_d', p_d'')`` at time ``t``."""

@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit
 
 from ..plants import bridge
+from ..plants.base import vector
 
 __all__ = [
     "Controller",
@@ -144,7 +145,10 @@ class Controller:
 
     def __post_init__(self) -> None:
         # As a plant's: float64 and contiguous, as the compiled driver reads it (Plant).
-        object.__setattr__(self, "params", np.ascontiguousarray(self.params, dtype=np.float64))
+        params = vector(
+            self.params, np.size(self.params), f"the {self.name} controller's parameters"
+        )
+        object.__setattr__(self, "params", params)
 
     @property
     def state_size(self) -> int:

@@ -221,7 +221,8 @@ class Plant:
         # The compiled driver reads every parameter vector through a float64 view of its
         # memory (eltrack.sim.borrow): an int, float32 or strided array would be misread.
         # Already such an array (every built-in plant's), it is kept as is, not copied.
-        object.__setattr__(self, "params", np.ascontiguousarray(self.params, dtype=np.float64))
+        params = vector(self.params, np.size(self.params), f"the {self.name} plant's parameters")
+        object.__setattr__(self, "params", params)
         # A factor or a parameter large enough to overflow float64 (a mass factor of 1e308)
         # makes an infinite model, which would run and stop for a reason that hides it.
         for label, values in (
