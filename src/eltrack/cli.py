@@ -7,8 +7,9 @@ import hashlib
 import json
 import re
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -293,15 +294,35 @@ def _interrupted_before_start() -> int:
     return EXIT_INTERRUPTED
 
 
-def _runs_progress() -> Progress:
-    return Progress(
+def _run_and_write(
+    folder: Path, run: Callable[..., Any], describe: Callable[[Any], str]
+) -> tuple[Any, Any, list[Path]]:
+    """``run(progress=...)`` under a progress bar, then its result written into ``folder``.
+
+    Returns ``(result, stop, written)``: ``stop`` is the Interrupted that ended the runs
+    early, or None; the result then holds the runs so far, written as any other.
+    ``describe(item)`` labels the bar while ``item`` (a controller, a value) runs.
+    """
+    from .interrupts import kept_on_interrupt
+
+    with Progress(
         SpinnerColumn(),
         TextColumn("{task.description}"),
         BarColumn(),
         TextColumn("{task.percentage:>5.1f}%"),
         console=console,
         transient=True,
-    )
+    ) as progress:
+        task = progress.add_task("compiling", total=1.0)
+
+        def update(item: Any, fraction: float) -> None:
+            progress.update(task, completed=fraction, description=describe(item))
+
+        result, stop = kept_on_interrupt(run, progress=update)
+        progress.update(task, description="writing results")
+        with _writing(folder):
+            written = result.write(folder)
+    return result, stop, written
 
 
 @app.command()
@@ -320,7 +341,6 @@ def compare(
     """Run every controller on one scenario; write comparison.csv/.md and overlay figures."""
     from .compare import compare as run_comparison
     from .compare import comparison_scenarios, parse_controller_names
-    from .interrupts import kept_on_interrupt
     from .scenario import ScenarioError, load_scenario, parse_overrides
 
     _imported()
@@ -334,18 +354,9 @@ def compare(
         raise _fail(str(exc)) from None
     folder = out or _default_folder(Path("out") / "compare", sc.name, overrides)
     _writable_folder(folder)
-    with _runs_progress() as progress:
-        task = progress.add_task("compiling", total=1.0)
-
-        def update(name: str, fraction: float) -> None:
-            progress.update(task, completed=fraction, description=name)
-
-        result, stop = kept_on_interrupt(
-            run_comparison, sc, names, progress=update, prepared=prepared
-        )
-        progress.update(task, description="writing results")
-        with _writing(folder):
-            written = result.write(folder)
+    result, stop, written = _run_and_write(
+        folder, partial(run_comparison, sc, names, prepared=prepared), str
+    )
     console.print(result.table(console.width))
     console.print(
         f"wrote {escape(str(folder))}/comparison.csv, comparison.md (every metric), "
@@ -369,7 +380,6 @@ def sweep(
     set_: SetOption = None,
 ) -> None:
     """Run a scenario along one parameter; write sweep.csv/.md and a figure (with eq. 27)."""
-    from .interrupts import kept_on_interrupt
     from .scenario import ScenarioError, load_scenario, parse_overrides
     from .sweep import parse_values
     from .sweep import sweep as run_sweep
@@ -386,16 +396,9 @@ def sweep(
         raise _fail(str(exc)) from None
     folder = out or _default_folder(Path("out") / "sweep", f"{sc.name}_{param}", overrides)
     _writable_folder(folder)
-    with _runs_progress() as progress:
-        task = progress.add_task("compiling", total=1.0)
-
-        def update(value: object, fraction: float) -> None:
-            progress.update(task, completed=fraction, description=f"{param} = {value}")
-
-        result, stop = kept_on_interrupt(run_sweep, sc, param, parsed, progress=update)
-        progress.update(task, description="writing results")
-        with _writing(folder):
-            written = result.write(folder)
+    result, stop, written = _run_and_write(
+        folder, partial(run_sweep, sc, param, parsed), lambda value: f"{param} = {value}"
+    )
     console.print(result.table())
     drew = any(p.name == "sweep.png" for p in written)
     figure = "the sweep figure" if drew else "no figure (no run has a sample to draw)"
