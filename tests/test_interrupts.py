@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import _thread
 import gc
 import logging
 import os
@@ -164,6 +165,34 @@ def test_an_interrupt_redelivered_while_the_hook_reports_another_error_is_not_lo
     err = capfd.readouterr().err
     assert "reported ValueError" in err
     assert "Exception ignored" not in err
+
+
+def test_an_interrupt_redelivered_as_the_block_ends_is_raised_by_the_block(monkeypatch):
+    # The redelivery marks SIGINT from its timer thread while the block is ending: the mark
+    # must come before the block's end (which then raises it), not after, in the caller's
+    # code. Here the mark is slow enough for the block to end in between, if it may.
+    ended = threading.Event()
+    mark = _thread.interrupt_main
+
+    def slow_mark(*args) -> None:
+        ended.wait(0.3)
+        mark(*args)
+
+    monkeypatch.setattr(_thread, "interrupt_main", slow_mark)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    where = "nowhere"
+    try:
+        try:
+            with interrupts_outside_finalizers():
+                _Finalized()
+                _busy(0.2)
+            ended.set()
+            _busy(0.6)
+        except KeyboardInterrupt:
+            where = "after the block" if ended.is_set() else "from the block"
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert where == "from the block"
 
 
 def test_an_interrupt_due_when_the_block_ends_is_raised_by_the_block():

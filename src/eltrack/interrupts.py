@@ -166,14 +166,14 @@ def interrupts_outside_finalizers() -> Iterator[None]:
             # Not while the main thread is still in the hook below: an exception raised
             # there is dropped too ("Exception ignored in sys.unraisablehook"), and was, when
             # a loaded machine kept the main thread in the hook's thread start for 10 ms.
-            waiting = state["in_hook"] > 0
-            if not waiting:
+            if state["in_hook"] == 0:
                 state["due"] = False
-        if waiting:
-            later()
-            return
-        # Marks SIGINT as arrived; the main thread runs its handler at its next check.
-        _thread.interrupt_main(signal.SIGINT)
+                # Marks SIGINT as arrived; the main thread runs its handler at its next
+                # check. Under the lock, which the block's end takes: a block ending now
+                # raises the interrupt itself, rather than its caller's code after it.
+                _thread.interrupt_main(signal.SIGINT)
+                return
+        later()
 
     def redeliver(unraisable: Any) -> None:
         # A plain store first (no call, so no handler can run before it); undone last,
