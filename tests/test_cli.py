@@ -207,6 +207,26 @@ def test_bad_input_exits_2_with_one_named_line(args, message):
     assert "Traceback" not in text
 
 
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["reproduce"],
+        ["run", "paper_usv"],
+        ["compare", "paper_usv"],
+        ["sweep", "paper_usv", "--param", "controller.sigma", "--values", "0.1"],
+        ["campaign", "examples/campaign_paper.toml"],
+    ],
+)
+def test_an_empty_out_folder_is_refused_not_taken_for_the_working_directory(
+    command, tmp_path, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    result = runner.invoke(app, [*command, "--out", ""])
+    assert result.exit_code == 2, _text(result)
+    assert "an empty folder name" in _text(result) and "--out" in _text(result)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_bad_ship_parameter_files_exit_2(tmp_path):
     source = Path(__file__).parents[1] / "src/eltrack/plants/data/cybership2.toml"
     negative = tmp_path / "negative.toml"

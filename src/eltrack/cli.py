@@ -102,6 +102,14 @@ def _figures_written(paths: list[Path]) -> str:
     return f"{len({p.stem for p in paths})} figures (PNG and SVG)"
 
 
+def _folder(value: str | Path) -> Path:
+    """Parse an ``--out`` value: an empty one (an unset shell variable, say) is refused,
+    where it would otherwise mean the working directory and fill it with results."""
+    if not str(value).strip():
+        raise typer.BadParameter("an empty folder name (give '.' for the working directory)")
+    return Path(value)
+
+
 def _writable_folder(out: Path) -> None:
     """Fail before simulating, not after, when the output folder cannot be written."""
     from .atomic import check_writable
@@ -195,7 +203,9 @@ def _execute(scenario: Scenario, out: Path) -> None:
 
 @app.command()
 def reproduce(
-    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out/paper_usv"),
+    out: Annotated[Path, typer.Option(parser=_folder, help="Output folder.")] = Path(
+        "out/paper_usv"
+    ),
 ) -> None:
     """Run the paper's experiment (Section 4) and write its figures, data and metrics."""
     from .scenario import ScenarioError, load_scenario
@@ -212,7 +222,10 @@ def run(
     scenario: ScenarioArgument,
     out: Annotated[
         Path | None,
-        typer.Option(help="Output folder (default out/<name>, with --set values in its name)."),
+        typer.Option(
+            parser=_folder,
+            help="Output folder (default out/<name>, with --set values in its name).",
+        ),
     ] = None,
     set_: SetOption = None,
 ) -> None:
@@ -243,7 +256,9 @@ def scenarios() -> None:
 @app.command()
 def campaign(
     spec: Annotated[Path, typer.Argument(help="The campaign spec (TOML).")],
-    out: Annotated[Path, typer.Option(help="Campaign folder; rerun the command to resume.")],
+    out: Annotated[
+        Path, typer.Option(parser=_folder, help="Campaign folder; rerun the command to resume.")
+    ],
     runs: Annotated[int | None, typer.Option(help="Override the spec's number of runs.")] = None,
     set_: Annotated[
         list[str] | None,
@@ -334,7 +349,9 @@ def compare(
     ] = None,
     out: Annotated[
         Path | None,
-        typer.Option(help="Output folder (default out/compare/<name>, with --set values)."),
+        typer.Option(
+            parser=_folder, help="Output folder (default out/compare/<name>, with --set values)."
+        ),
     ] = None,
     set_: SetOption = None,
 ) -> None:
@@ -375,7 +392,10 @@ def sweep(
     values: Annotated[str, typer.Option(help="Comma-separated values, e.g. 0.05,0.1,0.35.")],
     out: Annotated[
         Path | None,
-        typer.Option(help="Output folder (default out/sweep/<name>_<param>, with --set values)."),
+        typer.Option(
+            parser=_folder,
+            help="Output folder (default out/sweep/<name>_<param>, with --set values).",
+        ),
     ] = None,
     set_: SetOption = None,
 ) -> None:
