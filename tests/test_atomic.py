@@ -27,3 +27,39 @@ def test_failed_write_leaves_the_previous_file_and_no_temporary(tmp_path):
         raise RuntimeError("interrupted")
     assert target.read_text() == "old"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.txt"]
+
+
+FULL_DISK = """
+import resource, signal, sys
+import numpy as np, xarray as xr
+from eltrack import save_dataset
+
+# A file-size limit stands in for a full disk: a write past it fails (EFBIG) as one past a
+# disk's end does (ENOSPC), without a real disk to fill.
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, resource.RLIM_INFINITY))
+ds = xr.Dataset({"a": ("t", np.random.default_rng(0).random(400_000))})
+try:
+    save_dataset(ds, sys.argv[1])
+except OSError as exc:
+    print("raised", exc.errno)
+"""
+
+
+def test_a_results_file_that_does_not_fit_raises_once_and_leaves_nothing(tmp_path):
+    # HDF5 writing into the file itself printed its failures from finalizers ("Exception
+    # ignored in h5py ... __dealloc__"), could leave its temporary file, and once crashed.
+    import errno
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-c", FULL_DISK, str(tmp_path / "r.nc")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["raised", str(errno.EFBIG)]
+    assert "Exception ignored" not in proc.stderr
+    assert list(tmp_path.iterdir()) == []

@@ -557,6 +557,44 @@ def test_the_command_runs_on_an_existing_scheduler(tmp_path, client):
     assert bad.exit_code == 2 and "--workers" in bad.output
 
 
+def test_a_full_disk_ends_the_command_with_one_line_and_keeps_the_runs_done(
+    tmp_path, client, monkeypatch
+):
+    # The disk fills after the first chunk's file (its size the campaign's choice): one
+    # line (not a traceback, nor "cannot connect" for the scheduler given), no temporary
+    # file left, and a rerun resumes.
+    import errno
+
+    spec = _spec(tmp_path, runs=6)
+    out = tmp_path / "out"
+    address = client.scheduler.address
+    savez = np.savez
+    calls = []
+
+    def filling(*args, **kwargs):
+        calls.append(None)
+        if len(calls) > 1:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        savez(*args, **kwargs)
+
+    monkeypatch.setattr(np, "savez", filling)
+    args = ["campaign", str(spec), "--out", str(out), "--scheduler", address, "--chunk-size", "2"]
+    result = CliRunner().invoke(app, args)
+    text = " ".join(result.output.split())
+    assert result.exit_code == 1, result.output
+    assert f"writing into {out}: [Errno {errno.ENOSPC}] No space left on device" in text
+    from eltrack.campaign import _finished_chunks
+
+    kept = sum(last - first + 1 for first, last, _ in _finished_chunks(out))
+    assert kept >= 1 and f"{kept} of 6 runs done and kept there" in text
+    assert "Traceback" not in text and "cannot connect" not in text
+    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
+    monkeypatch.setattr(np, "savez", savez)
+    again = CliRunner().invoke(app, args)
+    assert again.exit_code == 0, again.output
+    assert list(open_campaign(out)["run"].values) == list(range(6))
+
+
 def test_interrupt_before_any_chunk_leaves_no_table(tmp_path):
     # Ctrl-C while the workers still compile: the folder has its manifest but no chunk; the
     # interrupt path must report 0 runs and write no runs.csv rather than fail on no data.

@@ -20,13 +20,14 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import logging
 import math
 import os
 import re
 import socket
-import sys
 import threading
 import time
+import tomllib
 import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
@@ -45,11 +46,6 @@ from .interrupts import held_interrupts, interrupts_outside_finalizers
 from .metrics import METRIC_NAMES, run_metrics
 from .result import make_dataset, status_text
 from .scenario import Scenario, ScenarioError, load_scenario, parse_toml, read_text
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = [
     "Campaign",
@@ -1327,7 +1323,10 @@ def run_campaign(
                             threads_per_worker=1,
                             processes=True,
                             dashboard_address=":0",
-                            silence_logs=40,
+                            # Every task's failure reaches the client as its exception, which
+                            # the command reports in one line: the worker's own "Compute
+                            # Failed" record of it (ERROR) would print it once more.
+                            silence_logs=logging.CRITICAL,
                         )
                     client = Client(cluster)
                 if threads is None:

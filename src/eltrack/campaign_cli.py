@@ -76,8 +76,11 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
 
-def _partial_runs_csv(out: Path, campaign: Campaign) -> int:
-    """Write runs.csv from the finished chunks of an unfinished campaign; the number of runs."""
+def _partial_runs_csv(out: Path, campaign: Campaign, write: bool = True) -> int:
+    """Write runs.csv from the finished chunks of an unfinished campaign; the number of runs.
+
+    With ``write=False`` only counted (the folder could not be written).
+    """
     from .campaign import _finished_chunks
     from .campaign_report import write_runs_csv
 
@@ -85,8 +88,15 @@ def _partial_runs_csv(out: Path, campaign: Campaign) -> int:
     if not (out / "campaign.json").is_file() or not _finished_chunks(out):
         return 0
     ds = open_campaign(out, campaign)
-    write_runs_csv(ds, out / "runs.csv")
+    if write:
+        write_runs_csv(ds, out / "runs.csv")
     return int(ds.sizes["run"])
+
+
+def _cannot_connect(exc: OSError) -> bool:
+    # distributed's "Timed out trying to connect" is a bare OSError without an errno; a
+    # failed write (a full disk, a folder gone read-only) carries its errno.
+    return isinstance(exc, (ConnectionError, TimeoutError)) or exc.errno is None
 
 
 def run_campaign_command(
@@ -187,10 +197,20 @@ def run_campaign_command(
             )
     except CampaignError as exc:
         return fail(str(exc))
-    except (OSError, TimeoutError) as exc:
-        if scheduler is not None:
+    except OSError as exc:
+        if scheduler is not None and _cannot_connect(exc):
             return fail(f"--scheduler {scheduler}: cannot connect ({exc})")
-        raise
+        # Every file goes through a temporary name, so what is there is whole; the chunks
+        # finished are kept, and a rerun resumes from them.
+        done = _partial_runs_csv(out, campaign, write=False)
+        err_console.print(
+            f"[bold red]error:[/] writing into {escape(str(out))}: {escape(str(exc))}; "
+            f"{done} of {campaign.runs} runs done and kept there: run the same command again "
+            "to resume once the folder can be written",
+            highlight=False,
+            soft_wrap=True,
+        )
+        return EXIT_INCOMPLETE
     except KeyboardInterrupt:
         done = _partial_runs_csv(out, campaign)
         where = f" ({escape(str(out))}/runs.csv)" if done else ""

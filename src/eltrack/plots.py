@@ -59,12 +59,8 @@ def subplots(
 
 
 def _sigma(ds: xr.Dataset) -> float | None:
-    import sys
+    import tomllib
 
-    if sys.version_info >= (3, 11):
-        import tomllib
-    else:  # pragma: no cover
-        import tomli as tomllib
     text = ds.attrs.get("scenario")
     if not text:
         return None

@@ -290,8 +290,18 @@ def save_dataset(ds: xr.Dataset, path: str | Path) -> Path:
         for name in ds.data_vars
         if ds[name].dtype.kind == "f" and ds[name].ndim > 0
     }
-    with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf", encoding=encoding)
+    # Encoded in memory (as fast as into a file, measured), then written as bytes: HDF5
+    # writing into the file itself met a full disk with errors it printed from finalizers,
+    # a file left behind, and once a crash, where a plain write raises one OSError.
+    # xarray takes its write lock from dask's scheduler: under a campaign's distributed
+    # client, a lock on the cluster named after the target, which an in-memory one cannot
+    # be. The data are numpy arrays, so no scheduler runs; the local one gives a local lock.
+    import dask
+
+    with dask.config.set(scheduler="synchronous"):
+        data = ds.to_netcdf(engine="h5netcdf", encoding=encoding)
+    with atomic_path(path) as tmp, tmp.open("wb") as fh:
+        fh.write(data)
     return path
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import copy
 import math
-import sys
+import tomllib
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
@@ -44,11 +44,6 @@ from .references import (
     sinusoid_reference,
 )
 from .sim.simulate import MAX_RECORD_BYTES, steps_for
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = [
     "Scenario",

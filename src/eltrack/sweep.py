@@ -15,7 +15,6 @@ recorded samples of the steady-state window (notes §7), and compared with |z(t)
 from __future__ import annotations
 
 import json
-import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,10 +34,7 @@ from .tables import format_value, rich_table, to_csv, to_markdown, write_text
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+import tomllib
 
 __all__ = ["THEOREM_COLUMNS", "Sweep", "SweepPoint", "parse_values", "sweep", "theorem_check"]
 

@@ -22,7 +22,7 @@ model (user plants through numpy or Pinocchio, :mod:`eltrack.plants.bridge`) sta
 
 from __future__ import annotations
 
-import sys
+import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
@@ -31,11 +31,6 @@ from typing import Any
 import numpy as np
 
 from . import bridge
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = [
     "ModelUnavailableError",
