@@ -375,6 +375,10 @@ def test_cli_sweep(tmp_path):
         (["--param", "controller.sigma", "--values", "-1"], "controller.sigma"),
         (["--param", "controller.nope", "--values", "1"], "controller.nope: unknown key"),
         (["--param", "controller.sigma.", "--values", "1"], "--param controller.sigma.: malformed"),
+        (
+            ["--param", "controller.sigma", "--values", "0.1", "--set", "controller.sigma=0.2"],
+            "--set controller.sigma: the sweep varies this key (--param)",
+        ),
     ):
         bad = runner.invoke(app, ["sweep", "paper_usv", *bad_args])
         assert bad.exit_code == 2, _text(bad)

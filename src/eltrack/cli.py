@@ -408,6 +408,9 @@ def sweep(
 
     try:
         overrides = parse_overrides(set_ or [])
+        if param in overrides:
+            # Each value of --param would replace it: a --set of it would be silently lost.
+            raise ScenarioError(f"--set {param}: the sweep varies this key (--param)")
         sc = load_scenario(scenario, overrides)
         parsed = parse_values(values)
         for value in parsed:
