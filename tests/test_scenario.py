@@ -68,7 +68,16 @@ def test_overrides_parse_toml_values():
         ({"simulation.dt": -1e-3}, "simulation.dt"),
         ({"simulation.horizon": float("nan")}, "simulation.horizon"),
         ({"plant.mass_factor": float("nan")}, "plant.mass_factor"),
-        ({"controller.kind": "nonsense"}, "unknown kind 'nonsense'"),
+        (
+            {"controller.kind": "nonsense"},
+            "unknown kind 'nonsense' (the kinds: 'ranb', 'pid', 'computed_torque', 'sliding_mode')",
+        ),
+        ({"reference.kind": "x"}, "reference: unknown kind 'x' (the kinds: 'circle', "),
+        (
+            {"controller.lambda_tau_init": -1.0},
+            "controller.lambda_tau_init: Input should be greater",
+        ),
+        ({"controller.lambda_d_init": -5.0}, "controller.lambda_d_init: Input should be greater"),
         # A value of several allowed shapes: the message is the shape's own, not the first
         # alternative's ("should be 'nominal'" for a matrix with a NaN).
         ({"controller.K1": float("nan")}, "controller.K1: Input should be a finite number"),
@@ -85,6 +94,19 @@ def test_overrides_parse_toml_values():
 def test_bad_values_name_their_key(overrides, message):
     with pytest.raises(ScenarioError, match=message.replace("(", r"\(").replace(")", r"\)")):
         load_scenario("paper_usv", overrides)
+
+
+def test_a_section_set_whole_as_a_table_keeps_its_kind():
+    # `--set 'controller={sigma=0.1}'`: the table replaces the section (its other keys take
+    # their defaults), and the section keeps its kind, the tag of its union.
+    panda = load_scenario("urdf_panda", {"controller": {"sigma": 0.2}, "plant": {"urdf": "panda"}})
+    assert (panda.controller.kind, panda.controller.sigma) == ("ranb", 0.2)
+    assert panda.plant.kind == "urdf"
+    paper = load_scenario("paper_usv")
+    replaced = paper.with_overrides({"reference": {"radius": 3.0}})
+    assert replaced.reference.kind == "circle" and replaced.reference.radius == 3.0
+    switched = paper.with_overrides({"controller": {"kind": "pid"}})
+    assert switched.controller.kind == "pid"
 
 
 @pytest.mark.parametrize(

@@ -437,8 +437,8 @@ class RanbControllerConfig(_Section):
     C1_hat_init: Literal["zero"] | list[list[float]] = "zero"
     C2_hat_init: Literal["nominal"] | list[list[float]] = "nominal"
     W_hat_init: float = 0.0
-    lambda_tau_init: float = 0.0
-    lambda_d_init: float = 0.0
+    lambda_tau_init: float = Field(0.0, ge=0)
+    lambda_d_init: float = Field(0.0, ge=0)
     use_network: bool = True
     adapt: bool = True
     use_psi: bool = True
@@ -730,7 +730,9 @@ def _format_error(err: ValidationError, source: str) -> str:
     if first["type"] == "extra_forbidden":
         what = "unknown key"
     elif first["type"] == "union_tag_invalid":
+        expected = first.get("ctx", {}).get("expected_tags")
         what = f"unknown kind {first['input'].get('kind')!r}"
+        what += f" (the kinds: {expected})" if expected else ""
         loc = loc or "kind"
     else:
         what = first["msg"].removeprefix("Value error, ")
@@ -800,6 +802,15 @@ def _set_dotted(data: dict[str, Any], key: str, value: Any, label: str = "--set"
             template = data.get("baselines", {}).get(value, {}) if parts[0] == "controller" else {}
             node.clear()
             node.update(copy.deepcopy(template))
+    if len(parts) == 1 and isinstance(value, dict) and "kind" not in value:
+        # A section set whole as a table (`--set 'controller={sigma=0.1}'`) replaces it, as
+        # any table value does, and keeps the section's kind: the tag of its union, which a
+        # table without one would lose.
+        current = node.get(parts[0])
+        kind = current.get("kind") if isinstance(current, dict) else None
+        kind = kind or _default_kind(parts[0])
+        if kind is not None:
+            value = {"kind": kind, **value}
     node[parts[-1]] = value
 
 

@@ -461,8 +461,10 @@ def ranb_controller(
     if W0.shape != (q,) or not np.all(np.isfinite(W0)):
         raise ValueError(f"W_hat_init must be a finite scalar or {q} entries")
     for label, value in (("lambda_tau_init", lambda_tau_init), ("lambda_d_init", lambda_d_init)):
-        if not np.isfinite(value):
-            raise ValueError(f"{label} must be finite")
+        # Estimates of bounds (the loop's gain, the disturbance's size), which the rates (20)
+        # and (21) only raise: below zero they would turn the robust term against its use.
+        if not (np.isfinite(value) and value >= 0.0):
+            raise ValueError(f"{label} must be finite and at least 0, got {value}")
 
     header = np.zeros(_HEADER)
     header[_N] = n
