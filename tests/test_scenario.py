@@ -200,3 +200,19 @@ def test_a_built_in_name_is_the_built_in_whatever_the_folder_holds(tmp_path, mon
     (tmp_path / "cybership2").mkdir()
     assert load_scenario("arm2").build()[0].n == 2
     assert load_scenario("paper_usv").build()[0].n == 3
+
+
+def test_numpy_values_are_taken_as_the_numbers_and_lists_they_hold():
+    # A value from np.linspace or np.arange in a user's loop, or an array for a vector.
+    sc = load_scenario(
+        "paper_usv",
+        {
+            "controller.rbf.nodes": np.int64(10),
+            "plant.initial_position": np.array([5.0, 0.1, 1.5]),
+            "controller.use_network": np.bool_(False),
+        },
+    )
+    assert sc.controller.rbf.nodes == 10 and sc.controller.use_network is False
+    assert sc.plant.initial_position == [5.0, 0.1, 1.5]
+    gains = sc.with_overrides({"controller.K1": np.linspace(6.0, 7.0, 3)}).controller.K1
+    assert gains == [6.0, 6.5, 7.0]
