@@ -216,3 +216,20 @@ def test_numpy_values_are_taken_as_the_numbers_and_lists_they_hold():
     assert sc.plant.initial_position == [5.0, 0.1, 1.5]
     gains = sc.with_overrides({"controller.K1": np.linspace(6.0, 7.0, 3)}).controller.K1
     assert gains == [6.0, 6.5, 7.0]
+
+
+def test_a_scenario_is_read_from_a_pipe(tmp_path):
+    # `eltrack run <(generate-scenario)`: the shell passes a pipe, not a regular file.
+    import os
+    import threading
+
+    fifo = tmp_path / "scenario"
+    os.mkfifo(fifo)
+    writer = threading.Thread(target=fifo.write_text, args=('name = "piped"\n',))
+    writer.start()
+    try:
+        assert load_scenario(str(fifo)).name == "piped"
+    finally:
+        writer.join(timeout=10)
+    with pytest.raises(ScenarioError, match="file not found"):
+        load_scenario(str(tmp_path / "none.toml"))

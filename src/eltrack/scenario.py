@@ -934,7 +934,8 @@ def load_scenario(
     if shipped_file(source, entry) is None and (path.suffix == ".toml" or path.exists()):
         if path.is_dir():
             raise ScenarioError(f"{path}: is a folder, not a scenario file")
-        if not path.is_file():
+        # Read whatever exists and is not a folder: a pipe too (`eltrack run <(...)`).
+        if not path.exists():
             raise ScenarioError(f"{path}: file not found")
         label = str(path)
         text = read_text(path, label)
