@@ -374,6 +374,8 @@ def test_bad_plant_settings_are_named():
         el_plant(_unit, _zero_v, _zero_g, [0.0, 0.0], disturbance_sin=[1.0])
     with pytest.raises(ValueError, match="coordinates: has 1 entries"):
         el_plant(_unit, _zero_v, _zero_g, [0.0, 0.0], coordinates=["a"])
+    with pytest.raises(ValueError, match=r"initial_position: must be a vector, .* shape \(1, 2\)"):
+        el_plant(_unit, _zero_v, _zero_g, [[0.3, 0.8]])
 
 
 def test_inertia_that_loses_definiteness_stops_the_state():
@@ -606,7 +608,10 @@ def test_inplace_form_is_the_same_plant(rng):
             written.el_matrices(x[:2], x[2:]), returned.el_matrices(x[:2], x[2:]), strict=True
         ):
             np.testing.assert_array_equal(a, b)
-    with pytest.raises(ValueError, match="gravity write into an out argument"):
+    with pytest.raises(
+        ValueError,
+        match=r"gravity takes one argument more than inertia and coriolis: .* gravity\(p, out\)\)",
+    ):
         el_plant(inertia, coriolis, gravity_into, [0.1, 0.2])
 
     def half_written(p, D):

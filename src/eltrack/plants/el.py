@@ -369,12 +369,24 @@ def function_form(functions: dict[str, Callable]) -> str:
         arity = _positional_arity(fn)
         forms[label] = "inplace" if arity == inputs[label] + 1 else "return"
     if len(set(forms.values())) > 1:
+        # Told apart by argument counts only, so a slip in one signature (gravity(p, v))
+        # reads as the other form: the message says what each function was taken for.
         writers = [k for k, f in forms.items() if f == "inplace"]
+        returners = [k for k in forms if k not in writers]
+        usual = {"inertia": "p", "coriolis": "p, v", "gravity": "p", "disturbance": "t"}
         raise ValueError(
-            f"{', '.join(writers)} write into an out argument but the other functions return "
-            "their arrays: use one form for every function of a plant"
+            f"{_names(writers)} {'takes' if len(writers) == 1 else 'take'} one argument more "
+            f"than {_names(returners)}: a plant's functions all return their arrays ("
+            + ", ".join(f"{k}({usual[k]})" for k in forms)
+            + ") or all write into a last argument ("
+            + ", ".join(f"{k}({usual[k]}, out)" for k in forms)
+            + ")"
         )
     return next(iter(forms.values()))
+
+
+def _names(names: list[str]) -> str:
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
 
 
 @lru_cache(maxsize=32)
@@ -722,9 +734,14 @@ def check_el_terms(
 
 def _vector(value: Any, label: str, n: int | None = None) -> np.ndarray:
     try:
-        arr = np.asarray(value, dtype=np.float64).ravel()
+        arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(f"{label}: must be a list of numbers") from None
+    # A number is the one entry of a one-coordinate plant; a nested list is a slip, not a
+    # vector to flatten.
+    if arr.ndim > 1:
+        raise ValueError(f"{label}: must be a vector, got an array of shape {arr.shape}")
+    arr = arr.reshape(-1)
     if arr.shape[0] < 1:
         raise ValueError(f"{label}: needs at least one entry")
     if n is not None and arr.shape[0] != n:
