@@ -87,6 +87,11 @@ def test_overrides_parse_toml_values():
             "controller.C2_hat_init.0.0: Input should be a finite number",
         ),
         ({"simulation.record_every": 2**64}, "simulation.record_every: Input should be less"),
+        # A value no alternative takes: each says what it would have taken.
+        (
+            {"controller.C2_hat_init": "zero"},
+            "controller.C2_hat_init: Input should be 'nominal' or a valid list (got 'zero')",
+        ),
         ({"name": "/tmp/elsewhere"}, "name: must be a plain name"),
         ({"name": ".."}, "name: must be a plain name"),
     ],

@@ -723,6 +723,16 @@ def _format_error(err: ValidationError, source: str) -> str:
         prefix = first["loc"][:at]
         group = [e for e in errors if e["loc"][:at] == prefix and _branch_at(e["loc"]) == at]
         first = max(group, key=lambda e: len(e["loc"]))
+        if len({len(e["loc"]) for e in group}) == 1:
+            # No alternative looked inside the value: each says what it would have taken
+            # ("'nominal' or a valid list" rather than only the first).
+            said = list(dict.fromkeys(e["msg"] for e in group))
+            first = {
+                **first,
+                "msg": " or ".join(
+                    [said[0], *(m.removeprefix("Input should be ") for m in said[1:])]
+                ),
+            }
     parts = tuple(p for i, p in enumerate(first["loc"]) if i != at)
     loc = ".".join(
         str(p) for i, p in enumerate(parts) if not _is_union_tag(p, parts[i - 1] if i else None)
