@@ -177,6 +177,12 @@ def test_run_batch_rejects_arrays_that_do_not_stack(components):
         )
 
 
+def test_simulate_batch_names_an_entry_that_is_not_a_triple(components):
+    plant, reference, _ = components[0]
+    with pytest.raises(ValueError, match=r"runs\[1\]: expected a \(plant, reference, controller\)"):
+        simulate_batch([components[0], (plant, reference)], DT, HORIZON)
+
+
 def test_interpreted_batch_matches_interpreted_simulate():
     comps = _runs(
         [{"controller.rbf.nodes": 5}, {"controller.rbf.nodes": 5, "plant.mass_factor": 1.0}]

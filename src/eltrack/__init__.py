@@ -23,6 +23,7 @@ __version__ = "0.1.0"
 _EXPORTS: dict[str, tuple[str, str]] = {
     "Campaign": (".campaign", "Campaign"),
     "CampaignError": (".campaign", "CampaignError"),
+    "CampaignRun": (".campaign", "CampaignRun"),
     "Comparison": (".compare", "Comparison"),
     "Controller": (".controllers.base", "Controller"),
     "ControllerStepper": (".realtime", "ControllerStepper"),
@@ -65,6 +66,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
 __all__ = [
     "Campaign",
     "CampaignError",
+    "CampaignRun",
     "Comparison",
     "Controller",
     "ControllerStepper",
@@ -131,6 +133,7 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:
     from .campaign import Campaign as Campaign
     from .campaign import CampaignError as CampaignError
+    from .campaign import CampaignRun as CampaignRun
     from .campaign import load_campaign as load_campaign
     from .campaign import open_campaign as open_campaign
     from .campaign import run_campaign as run_campaign

@@ -572,7 +572,12 @@ def simulate_batch(
     t_late = late_window_start(n_steps * dt, late_start)
     groups: dict[Any, list[int]] = {}
     loops = []
-    for i, (plant, reference, controller) in enumerate(runs):
+    for i, entry in enumerate(runs):
+        if not (isinstance(entry, (tuple, list)) and len(entry) == 3):
+            raise ValueError(
+                f"runs[{i}]: expected a (plant, reference, controller) triple, got {entry!r}"
+            )
+        plant, reference, controller = entry
         loop = build_closed_loop(plant, reference, controller, compiled)
         loops.append(loop)
         groups.setdefault(_structure_key(loop, plant, reference, controller), []).append(i)
