@@ -174,6 +174,9 @@ def test_mimic_continuous_and_massless_joints(tmp_path):
     with pytest.raises(ValueError, match="joint 'j1' of mimic.urdf mimics 'j0'"):
         urdf_plant(mimic)
     assert urdf_plant(mimic, locked_joints=["j1"]).n == 1  # locked, it is no coordinate
+    # A misspelt name is named as such, not taken for the mimic joint it failed to lock.
+    with pytest.raises(ValueError, match="locked_joints: no joint 'j_1' in mimic.urdf"):
+        urdf_plant(mimic, locked_joints=["j_1"])
     # A continuous joint can be locked at an angle: the chain below it is then rigid.
     wheel = _chain(tmp_path, "wheel", [1.0, 1.0], ["continuous", "revolute"])
     with pytest.raises(ValueError, match="joint 'j0' .* 2 position and 1 velocity"):

@@ -168,6 +168,13 @@ def load_urdf_model(
     if parser_output:
         sys.stderr.write("\n".join(parser_output) + "\n")
     locked = list(locked_joints)
+    # The names first: a misspelt one would otherwise surface as the mimic joint it failed
+    # to lock.
+    for name in locked:
+        if not full.existJointName(name):
+            known = ", ".join(full.names[i] for i in range(1, full.njoints))
+            raise ValueError(f"locked_joints: no joint {name!r} in {path.name} "
+                             f"(joints: {known})")  # fmt: skip
     # Pinocchio reads a mimic joint as a coordinate of its own; locked, it is no coordinate.
     mimic = [(joint, leader) for joint, leader in _mimic_joints(path) if joint not in locked]
     if mimic:
@@ -180,13 +187,7 @@ def load_urdf_model(
     if locked_positions is not None and not locked:
         raise ValueError("locked_positions: given without locked_joints (one per locked joint)")
     if locked:
-        ids = []
-        for name in locked:
-            if not full.existJointName(name):
-                known = ", ".join(full.names[i] for i in range(1, full.njoints))
-                raise ValueError(f"locked_joints: no joint {name!r} in {path.name} "
-                                 f"(joints: {known})")  # fmt: skip
-            ids.append(full.getJointId(name))
+        ids = [full.getJointId(name) for name in locked]
         q_ref = pin.neutral(full)
         values = (
             np.zeros(len(locked))
