@@ -2,6 +2,9 @@
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
+# eltrack alone for the demo; with the dev tools and the URDF extra (Pinocchio, about 800 MB)
+# for the tests, which install both.
+CORE := $(VENV)/.eltrack-core
 STAMP := $(VENV)/.eltrack-installed
 
 .PHONY: install demo test lint format bench results clean
@@ -10,13 +13,17 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 
+$(CORE): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install -q -e .
+	touch $(CORE)
+
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install -q -e '.[dev,urdf]'
-	touch $(STAMP)
+	touch $(STAMP) $(CORE)
 
 install: $(STAMP)
 
-demo: install
+demo: $(CORE)
 	$(BIN)/eltrack reproduce
 
 test: install

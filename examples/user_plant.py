@@ -10,7 +10,7 @@ slider extends it (radius ``r``, m), carrying a mass ``m`` at radius r; the hub 
 
 The three functions below are plain numpy code. ``numba.njit`` turns the same code into
 compiled functions, and eltrack runs either form: the compiled one inside the compiled closed
-loop, the numpy one through ``numba.objmode`` (slower, same numbers to round-off).
+loop, the numpy one called back from it (slower, same numbers to round-off).
 
 Run from the repository root::
 
@@ -117,7 +117,7 @@ def main() -> None:
         results[compiled] = ds
         z1 = np.linalg.norm(ds.z1.values, axis=1)
         late = ds.time.values >= 10.0
-        label = "compiled" if compiled else "numpy (objmode)"
+        label = "compiled" if compiled else "numpy (called back)"
         print(
             f"{label:>16}: {ds.attrs['status']}, max |z1| over [10 s, 20 s] = "
             f"{z1[late].max():.2e}, {ds.attrs['sim_wall_s'] / ds.attrs['n_steps'] * 1e6:.1f} "
