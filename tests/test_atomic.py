@@ -63,3 +63,41 @@ def test_a_results_file_that_does_not_fit_raises_once_and_leaves_nothing(tmp_pat
     assert proc.stdout.split() == ["raised", str(errno.EFBIG)]
     assert "Exception ignored" not in proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_result_saves_under_a_users_cluster_and_leaves_its_scheduler(tmp_path):
+    # A dataset persisted on the user's cluster, saved while their client is the default:
+    # written whole, and dask's scheduler is still theirs afterwards.
+    import dask
+    import distributed
+    import numpy as np
+    import xarray as xr
+
+    from eltrack import load_dataset, save_dataset
+
+    values = np.arange(100_000.0)
+    with (
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0"
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        ds = xr.Dataset({"a": ("t", values)}).chunk({"t": 25_000}).persist()
+        save_dataset(ds, tmp_path / "p.nc")
+        assert dask.base.get_scheduler() == client.get
+    np.testing.assert_array_equal(load_dataset(tmp_path / "p.nc")["a"].values, values)
+
+
+def test_a_result_too_large_for_memory_is_written_straight_into_its_file(tmp_path, monkeypatch):
+    import numpy as np
+    import xarray as xr
+
+    from eltrack import load_dataset, result, save_dataset
+
+    ds = xr.Dataset({"a": ("t", np.linspace(0.0, 1.0, 1000))}, attrs={"scenario": "x = 1"})
+    save_dataset(ds, tmp_path / "memory.nc")
+    monkeypatch.setattr(result, "IN_MEMORY_BYTES", 0)
+    save_dataset(ds, tmp_path / "direct.nc")
+    for name in ("memory.nc", "direct.nc"):
+        assert load_dataset(tmp_path / name).identical(ds)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["direct.nc", "memory.nc"]

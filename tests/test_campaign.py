@@ -582,11 +582,11 @@ def test_a_full_disk_ends_the_command_with_one_line_and_keeps_the_runs_done(
     result = CliRunner().invoke(app, args)
     text = " ".join(result.output.split())
     assert result.exit_code == 1, result.output
-    assert f"writing into {out}: [Errno {errno.ENOSPC}] No space left on device" in text
+    assert f"error: [Errno {errno.ENOSPC}] No space left on device; the campaign in {out}" in text
     from eltrack.campaign import _finished_chunks
 
     kept = sum(last - first + 1 for first, last, _ in _finished_chunks(out))
-    assert kept >= 1 and f"{kept} of 6 runs done and kept there" in text
+    assert kept >= 1 and f"keeps the {kept} of 6 runs done: run the same command again" in text
     assert "Traceback" not in text and "cannot connect" not in text
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
     monkeypatch.setattr(np, "savez", savez)

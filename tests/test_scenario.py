@@ -230,7 +230,8 @@ def test_a_scenario_is_read_from_a_pipe(tmp_path):
 
     fifo = tmp_path / "scenario"
     os.mkfifo(fifo)
-    writer = threading.Thread(target=fifo.write_text, args=('name = "piped"\n',))
+    # A daemon: should the scenario never be read, the writer blocks in its open for ever.
+    writer = threading.Thread(target=fifo.write_text, args=('name = "piped"\n',), daemon=True)
     writer.start()
     try:
         assert load_scenario(str(fifo)).name == "piped"
@@ -238,3 +239,6 @@ def test_a_scenario_is_read_from_a_pipe(tmp_path):
         writer.join(timeout=10)
     with pytest.raises(ScenarioError, match="file not found"):
         load_scenario(str(tmp_path / "none.toml"))
+    # A path that reads on for ever is refused at a size no scenario has.
+    with pytest.raises(ScenarioError, match="/dev/zero: over 16 MB, not a TOML file"):
+        load_scenario("/dev/zero")

@@ -94,9 +94,10 @@ def _partial_runs_csv(out: Path, campaign: Campaign, write: bool = True) -> int:
 
 
 def _cannot_connect(exc: OSError) -> bool:
-    # distributed's "Timed out trying to connect" is a bare OSError without an errno; a
-    # failed write (a full disk, a folder gone read-only) carries its errno.
-    return isinstance(exc, (ConnectionError, TimeoutError)) or exc.errno is None
+    # distributed's own failures to reach a scheduler ("Timed out trying to connect", a
+    # closed comm) carry no errno; what the system raised does (a full disk, a folder gone
+    # read-only, a network file system timing out), and is reported as it is.
+    return exc.errno is None
 
 
 def run_campaign_command(
@@ -204,9 +205,9 @@ def run_campaign_command(
         # finished are kept, and a rerun resumes from them.
         done = _partial_runs_csv(out, campaign, write=False)
         err_console.print(
-            f"[bold red]error:[/] writing into {escape(str(out))}: {escape(str(exc))}; "
-            f"{done} of {campaign.runs} runs done and kept there: run the same command again "
-            "to resume once the folder can be written",
+            f"[bold red]error:[/] {escape(str(exc))}; the campaign in {escape(str(out))} "
+            f"keeps the {done} of {campaign.runs} runs done: run the same command again to "
+            "resume",
             highlight=False,
             soft_wrap=True,
         )

@@ -14,6 +14,7 @@ accumulators of the kernel, and, when built from a scenario, the scenario as TOM
 
 from __future__ import annotations
 
+import io
 import re
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -275,11 +276,18 @@ def make_dataset(
     return xr.Dataset(data_vars=data, coords=coords, attrs=attrs)
 
 
+# Results up to this size (of their arrays) are encoded in memory before they are written
+# (save_dataset); larger ones straight into the file, as the memory would hold a whole copy.
+IN_MEMORY_BYTES = 1 << 30
+
+
 def save_dataset(ds: xr.Dataset, path: str | Path) -> Path:
     """Write a result to NetCDF (HDF5, compressed), whole or not at all.
 
     The file is written under a temporary name in the same folder and renamed into place, so
-    an interrupted write never leaves a truncated file behind.
+    an interrupted write never leaves a truncated file behind. A result of up to
+    :data:`IN_MEMORY_BYTES` is encoded in memory first and written as bytes, so that a full
+    disk raises one ``OSError``.
     """
     path = Path(path)
     # Byte shuffle, then the lightest deflate: on the paper run's full series, 0.7 s and 18 MB
@@ -290,19 +298,34 @@ def save_dataset(ds: xr.Dataset, path: str | Path) -> Path:
         for name in ds.data_vars
         if ds[name].dtype.kind == "f" and ds[name].ndim > 0
     }
-    # Encoded in memory (as fast as into a file, measured), then written as bytes: HDF5
-    # writing into the file itself met a full disk with errors it printed from finalizers,
-    # a file left behind, and once a crash, where a plain write raises one OSError.
-    # xarray takes its write lock from dask's scheduler: under a campaign's distributed
-    # client, a lock on the cluster named after the target, which an in-memory one cannot
-    # be. The data are numpy arrays, so no scheduler runs; the local one gives a local lock.
-    import dask
-
-    with dask.config.set(scheduler="synchronous"):
-        data = ds.to_netcdf(engine="h5netcdf", encoding=encoding)
-    with atomic_path(path) as tmp, tmp.open("wb") as fh:
-        fh.write(data)
+    with atomic_path(path) as tmp:
+        if ds.nbytes <= IN_MEMORY_BYTES:
+            # HDF5 writing into the file itself met a full disk with errors it printed from
+            # finalizers, a file left behind and once a crash; a plain write raises one
+            # OSError. As fast (0.57 s against 0.89 s for the paper run, the same bytes).
+            data = _encoded(ds.compute(), encoding)
+            with tmp.open("wb") as fh:
+                fh.write(data)
+        else:
+            ds.to_netcdf(tmp, engine="h5netcdf", encoding=encoding)
     return path
+
+
+def _encoded(ds: xr.Dataset, encoding: dict[str, Any]) -> memoryview:
+    """``ds`` as the bytes of its NetCDF4 file (computed arrays only)."""
+    from xarray.backends import H5NetCDFStore
+    from xarray.backends.locks import HDF5_LOCK
+
+    # The store opened with xarray's own HDF5 lock: ds.to_netcdf() would take its lock from
+    # dask's scheduler, and under a distributed client (a campaign's, a user's) that is a
+    # lock on the cluster named after the target, which an in-memory one cannot be.
+    buffer = io.BytesIO()
+    store = H5NetCDFStore.open(buffer, mode="w", lock=HDF5_LOCK)
+    try:
+        ds.dump_to_store(store, encoding=encoding)
+    finally:
+        store.close()
+    return buffer.getbuffer()
 
 
 def load_dataset(path: str | Path) -> xr.Dataset:

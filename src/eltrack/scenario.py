@@ -883,11 +883,21 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
     return out
 
 
+# Scenario and campaign files are a few kilobytes; a path that reads on past this (/dev/zero,
+# a wrong file) is refused rather than read into memory for ever.
+MAX_TOML_BYTES = 16 << 20
+
+
 def read_text(path: Path, label: str) -> str:
     """A TOML file's text: UTF-8, as TOML requires; :class:`ScenarioError` naming ``label``
-    and the first byte that is not."""
+    and the first byte that is not, or saying that the file is too large."""
+    with path.open("rb") as fh:
+        data = fh.read(MAX_TOML_BYTES + 1)
+    if len(data) > MAX_TOML_BYTES:
+        raise ScenarioError(f"{label}: over {MAX_TOML_BYTES >> 20} MB, not a TOML file of eltrack")
     try:
-        return path.read_text(encoding="utf-8")
+        # Line ends as text mode reads them (a campaign is told apart by its file's text).
+        return data.decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")
     except UnicodeDecodeError as exc:
         raise ScenarioError(
             f"{label}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at position "
