@@ -235,6 +235,18 @@ def test_a_bad_folder_scheduler_or_run_count_exits_2(tmp_path):
         )
         lines = [line for line in result.output.splitlines() if line.strip()]
         assert result.exit_code == 2 and len(lines) == 1 and reason in lines[0], result.output
+    # Something that accepts and says nothing (a dashboard's HTTP port): distributed's client
+    # would wait on it for ever.
+    from eltrack.campaign import check_scheduler_address
+
+    with socket.socket() as silent:
+        silent.bind(("127.0.0.1", 0))
+        silent.listen()
+        address = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
+        with pytest.raises(
+            CampaignError, match=r"not a dask scheduler \(no handshake within 0.2 s\)"
+        ):
+            check_scheduler_address(address, timeout=0.2)
     # The spec's own count is checked even when --runs replaces it.
     spec.write_text(spec.read_text().replace("runs = 12", "runs = 0"))
     with pytest.raises(CampaignError, match="runs: Input should be greater than or equal to 1"):

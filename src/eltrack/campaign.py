@@ -1182,13 +1182,28 @@ def check_scheduler_address(address: str, timeout: float = 5.0) -> None:
         raise CampaignError(f"scheduler {address}: {exc}") from None
     if host_port is not None:
         try:
-            socket.create_connection(host_port, timeout=timeout).close()
+            conn = socket.create_connection(host_port, timeout=timeout)
         except OSError as exc:
             reason = "no answer" if isinstance(exc, TimeoutError) else exc.strerror or str(exc)
             raise CampaignError(
                 f"scheduler {address}: cannot connect ({reason}); is `dask scheduler` running "
                 "there?"
             ) from None
+        with conn:
+            if scheme == "tcp":
+                # A scheduler sends its handshake as soon as it accepts. Something else that
+                # accepts (the dashboard's HTTP port) sends nothing, and distributed's client
+                # then waits on it for ever, whatever its time-out (distributed 2026.11).
+                try:
+                    spoke = bool(conn.recv(1))
+                except OSError:
+                    spoke = False
+                if not spoke:
+                    raise CampaignError(
+                        f"scheduler {address}: something accepts connections there but is not "
+                        f"a dask scheduler (no handshake within {timeout:g} s); the dashboard's "
+                        "port (8787) instead of the scheduler's (8786)?"
+                    )
 
 
 def _sees_folder(client: Any, cluster: Any) -> bool:
