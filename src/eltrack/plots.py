@@ -6,6 +6,7 @@ adjust; :func:`save_figure` writes a figure in both formats, whole or not at all
 
 from __future__ import annotations
 
+import tomllib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -59,8 +60,6 @@ def subplots(
 
 
 def _sigma(ds: xr.Dataset) -> float | None:
-    import tomllib
-
     text = ds.attrs.get("scenario")
     if not text:
         return None

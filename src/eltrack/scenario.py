@@ -838,15 +838,15 @@ def _restore_kinds(data: dict[str, Any], full: dict[str, Any]) -> None:
             _restore_kinds(value, full[key])
 
 
-def _python_value(value: Any) -> Any:
+def python_value(value: Any) -> Any:
     """numpy scalars and arrays as the Python numbers and lists a scenario holds (a value from
     ``np.linspace`` in a user's loop), elsewhere unchanged."""
     if isinstance(value, (np.generic, np.ndarray)):
         return value.tolist()
     if isinstance(value, (list, tuple)):
-        return [_python_value(v) for v in value]
+        return [python_value(v) for v in value]
     if isinstance(value, dict):
-        return {k: _python_value(v) for k, v in value.items()}
+        return {k: python_value(v) for k, v in value.items()}
     return value
 
 
@@ -856,7 +856,7 @@ def _apply_overrides(
     # Kinds first: switching a section's kind resets it, so its other keys apply afterwards.
     for key in sorted(overrides, key=lambda k: not k.endswith(".kind")):
         where = label if isinstance(label, str) else label.get(key, "--set")
-        _set_dotted(data, key, _python_value(overrides[key]), where)
+        _set_dotted(data, key, python_value(overrides[key]), where)
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:

@@ -15,6 +15,7 @@ recorded samples of the steady-state window (notes §7), and compared with |z(t)
 from __future__ import annotations
 
 import json
+import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,13 +29,11 @@ from .experiment import run_scenario
 from .interrupts import Interrupted, kept_on_interrupt
 from .metrics import METRIC_NAMES, compute_metrics, write_json
 from .plots import remove_figure, save_figure, subplots
-from .scenario import RanbControllerConfig, Scenario, ScenarioError
+from .scenario import RanbControllerConfig, Scenario, ScenarioError, python_value
 from .tables import format_value, rich_table, to_csv, to_markdown, write_text
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
-
-import tomllib
 
 __all__ = ["THEOREM_COLUMNS", "Sweep", "SweepPoint", "parse_values", "sweep", "theorem_check"]
 
@@ -366,7 +365,7 @@ def sweep(
         On Ctrl-C: its ``result`` is the sweep of the values run so far, the last one up to
         the interrupt.
     """
-    values = [v.item() if isinstance(v, np.generic) else v for v in values]
+    values = [python_value(v) for v in values]
     if not values:
         raise ScenarioError("--values: needs at least one value")
     scenarios = []
