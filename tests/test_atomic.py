@@ -97,6 +97,11 @@ def test_a_result_too_large_for_memory_is_written_straight_into_its_file(tmp_pat
     ds = xr.Dataset({"a": ("t", np.linspace(0.0, 1.0, 1000))}, attrs={"scenario": "x = 1"})
     save_dataset(ds, tmp_path / "memory.nc")
     monkeypatch.setattr(result, "IN_MEMORY_BYTES", 0)
+
+    def no_copy_in_memory(*args):
+        raise AssertionError("encoded in memory above IN_MEMORY_BYTES")
+
+    monkeypatch.setattr(result, "_encoded", no_copy_in_memory)
     save_dataset(ds, tmp_path / "direct.nc")
     for name in ("memory.nc", "direct.nc"):
         assert load_dataset(tmp_path / name).identical(ds)
