@@ -900,7 +900,7 @@ def test_a_copy_of_a_numpy_plant_outlives_the_plant_it_came_from():
     import dataclasses
     import gc
 
-    from eltrack.plants import bridge
+    from eltrack._jit import bridge
 
     module = load_user_module(str(EXAMPLE))
     plant = el_plant(module.inertia, module.coriolis, module.gravity, initial_position=[0.3, 0.8])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eltrack.linalg import dot_at, invert, matvec_at, norm2_at
+from eltrack._jit.linalg import dot_at, invert, matvec_at, norm2_at
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 7])

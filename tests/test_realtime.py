@@ -117,7 +117,7 @@ def test_each_numpy_model_steps_with_its_own_computed_torque():
     # Computed torque over a user's numpy model: one compiled (and disk-cached) kernel serves
     # every such model, each run finding its own model by the key in its parameters.
     from eltrack import computed_torque_controller, el_plant, sinusoid_reference
-    from eltrack.specialize import cacheable
+    from eltrack._jit.specialize import cacheable
 
     reference = sinusoid_reference(offset=[0.3, 0.8], amplitude=[0.5, 0.2],
                                    angular_frequency=[0.7, 1.1])  # fmt: skip

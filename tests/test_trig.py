@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from eltrack.trig import sincos
+from eltrack._jit.trig import sincos
 
 
 # Not cached: numba would check only this file, not trig.py, for a stale copy.

@@ -18,6 +18,9 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from ._jit import bridge
+from ._jit.borrow import borrow
+from ._jit.specialize import UNBOUND, cacheable, specialize
 from .controllers.base import (
     MODEL_RAISED,
     NONFINITE_CONTROL,
@@ -28,17 +31,14 @@ from .controllers.base import (
     number,
     positive_number,
 )
-from .plants import bridge
 from .plants.base import vector
 from .references import Reference
-from .sim.borrow import borrow
-from .specialize import cacheable, specialize
 
 __all__ = ["ControllerStepper", "ControllerStoppedError"]
 
-# Globals of the template, bound by ``specialize``; placeholders.
-N = NC = 0
-reference_kernel = controller_kernel = controller_monitor = borrow_fn = None
+# Globals of the template, bound by ``specialize``.
+N = NC = UNBOUND
+reference_kernel = controller_kernel = controller_monitor = borrow_fn = UNBOUND
 
 
 def _step_template(t, dt, p, v, R, C, state, work, rates, ref, tau, out):

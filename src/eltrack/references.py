@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from ._jit.trig import sincos
 from .plants.base import vector
-from .trig import sincos
 
 __all__ = ["Reference", "circle_reference", "figure_eight_reference", "sinusoid_reference"]
 

@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 
 import eltrack.campaign  # noqa: E402, F401
 import eltrack.sim.batch  # noqa: E402, F401
-from eltrack.linalg import norm2  # noqa: E402
+from eltrack._jit.linalg import norm2  # noqa: E402
 
 # numba sets up its CPU target (its registries, numpy's BLAS bindings through scipy) at the
 # first compiled call in a process, whatever the function: 0.3 s that each worker's first

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ..plants import bridge
+from .._jit import bridge
 from ..plants.base import vector
 
 __all__ = [
@@ -55,7 +55,7 @@ SINGULAR_C2 = 1
 LOOP_GAIN = 2
 NONFINITE_STATE = 3
 NONFINITE_CONTROL = 4
-# Set outside the kernels: a plant's Python code raised. A Python model (eltrack.plants.bridge)
+# Set outside the kernels: a plant's Python code raised. A Python model (eltrack._jit.bridge)
 # stops the run at the step in which it did; a compiled user model's exception unwinds the
 # kernel, and the run keeps what came before that stretch of steps (eltrack.sim.simulate).
 MODEL_RAISED = 5

@@ -8,7 +8,7 @@ the exact model and without disturbance the error obeys ``ë + Kd ė + Kp e = 0`
 
 The model's kernels are composed into the controller kernel by specializing a module-level
 template whose globals name them (numba compiles a jitted function it reaches through a
-global as a constant, and caches the composition on disk; see :mod:`eltrack.specialize`).
+global as a constant, and caches the composition on disk; see :mod:`eltrack._jit.specialize`).
 The model's parameter vector is carried at the end of the controller's parameters, so one
 compiled kernel serves every parameter set of the same plant kind (nominal, exact, perturbed).
 
@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from .._jit.specialize import UNBOUND, cacheable, specialize
 from ..plants.base import ModelUnavailableError, Plant
-from ..specialize import cacheable, specialize
 from .base import MONITORS, OK, Controller, gain_matrix
 from .gain_rules import matched_pd_gains
 
@@ -38,10 +38,8 @@ _N_MON = len(MONITORS)
 
 # Globals of the kernel template below, bound per model by ``specialize``: numba reads them
 # as compile-time constants, and the specialized copy is cacheable on disk when the model's
-# kernels are (see :mod:`eltrack.specialize`).
-model_inertia = None
-model_coriolis = None
-model_gravity = None
+# kernels are (see :mod:`eltrack._jit.specialize`).
+model_inertia = model_coriolis = model_gravity = UNBOUND
 
 
 def _computed_torque_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):

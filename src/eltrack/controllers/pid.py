@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..linalg import matvec_at
+from .._jit.linalg import matvec_at
 from .base import MONITORS, OK, Controller, StateBlock, gain_matrix, input_scale_matrix
 from .gain_rules import matched_pid_gains
 

@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ..linalg import dot_at, invert, invert_at, matvec_at, norm2_at
+from .._jit.linalg import dot_at, invert, invert_at, matvec_at, norm2_at
+from .._jit.specialize import UNBOUND, specialize
 from ..nn.rbf import RBFNetwork, padded_nodes, rbf_features
-from ..specialize import specialize
 from .base import (
     LOOP_GAIN,
     OK,
@@ -85,14 +85,14 @@ def _relative_deviation(params, oa, oc20, cs, oc2, n, work, od):
 
 
 # Dimensions of a specialized copy of the template (bound by ``specialize``; placeholders).
-N = Q = 0
+N = Q = UNBOUND
 
 
 def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     """One evaluation of the law (16) and the adaptive rates (17)-(21).
 
     See :mod:`eltrack.controllers.base` for the argument protocol. Every sub-vector is
-    addressed by offset (see :mod:`eltrack.linalg` for why no slices). The dimensions n and
+    addressed by offset (see :mod:`eltrack._jit.linalg` for why no slices). The dimensions n and
     q are compile-time constants of each specialized copy, so the small loops unroll.
     """
     n = N

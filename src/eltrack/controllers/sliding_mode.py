@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..linalg import matvec_at
+from .._jit.linalg import matvec_at
 from ..plants.base import Plant
 from ..references import Reference
 from .base import MONITORS, OK, Controller, gain_matrix, input_scale_matrix

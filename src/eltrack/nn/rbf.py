@@ -18,7 +18,7 @@ from llvmlite import ir as llvm_ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-from ..linalg import fma as _fma
+from .._jit.linalg import fma as _fma
 
 __all__ = ["RBFNetwork", "exp_nonpositive", "padded_nodes", "rbf_features"]
 

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ..trig import sincos
+from .._jit.trig import sincos
 from .base import Plant, StateGroup, load_parameter_data
 from .el import el_actuator, el_output
 

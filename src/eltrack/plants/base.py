@@ -17,7 +17,7 @@ Kernels (all write into their last argument):
 
 A kernel declared with numba's ``inline="always"`` is inlined into the compiled closed loop
 (the built-in ship, arm, references and controllers do this); the kernels that call a Python
-model (user plants through numpy or Pinocchio, :mod:`eltrack.plants.bridge`) stay calls.
+model (user plants through numpy or Pinocchio, :mod:`eltrack._jit.bridge`) stay calls.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from . import bridge
+from .._jit import bridge
 
 __all__ = [
     "ModelUnavailableError",
@@ -214,7 +214,7 @@ class Plant:
 
     def __post_init__(self) -> None:
         # The compiled driver reads every parameter vector through a float64 view of its
-        # memory (eltrack.sim.borrow): an int, float32 or strided array would be misread.
+        # memory (eltrack._jit.borrow): an int, float32 or strided array would be misread.
         # Already such an array (every built-in plant's), it is kept as is, not copied.
         params = vector(self.params, np.size(self.params), f"the {self.name} plant's parameters")
         object.__setattr__(self, "params", params)

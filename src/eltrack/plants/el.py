@@ -26,10 +26,10 @@ Two ways to run them, one arithmetic:
 
 - numba-compiled functions (``numba.njit``) are called from the plant's kernels, which are
   module-level templates bound to the user's functions as compile-time constants (the
-  closed loop's :mod:`eltrack.specialize`), so the whole closed loop stays one compiled
+  closed loop's :mod:`eltrack._jit.specialize`), so the whole closed loop stays one compiled
   kernel, cached on disk when the functions live in an importable module;
 - plain Python/numpy functions are called back once per evaluation of the right-hand side,
-  through a C callback (:mod:`eltrack.plants.bridge`): the controller and the integrator stay
+  through a C callback (:mod:`eltrack._jit.bridge`): the controller and the integrator stay
   compiled, only the plant's terms are evaluated by the interpreter. The kernels are the same
   for every such model (its key is in the plant's parameters), so that closed loop too is
   cached on disk.
@@ -55,9 +55,9 @@ from numba.core import cgutils
 from numba.core.dispatcher import Dispatcher
 from numba.extending import intrinsic
 
-from ..specialize import cacheable, specialize
-from ..trig import sincos
-from . import bridge
+from .._jit import bridge
+from .._jit.specialize import UNBOUND, cacheable, specialize
+from .._jit.trig import sincos
 from .base import Plant, StateGroup, check_factors, real_array
 
 __all__ = [
@@ -217,11 +217,10 @@ def _check_disturbance(d, n):
 
 
 # Globals of the kernel templates below, bound per model by ``specialize`` (as the closed loop
-# does, see :mod:`eltrack.specialize`): numba reads them as compile-time constants, and a
-# model whose functions live in an importable module gets its kernels cached on disk. These
-# module-level values are placeholders and are never used.
-N = NN = SIZE = 0
-user_inertia = user_coriolis = user_gravity = user_disturbance = fill_terms = base_fill = None
+# does, see :mod:`eltrack._jit.specialize`): numba reads them as compile-time constants, and a
+# model whose functions live in an importable module gets its kernels cached on disk.
+N = NN = SIZE = UNBOUND
+user_inertia = user_coriolis = user_gravity = user_disturbance = fill_terms = base_fill = UNBOUND
 
 
 def _fill_template(t, x, buf):
@@ -601,7 +600,7 @@ def _contiguous(a):
 @njit(inline="always")
 def _nan_unless(ok, out):
     # A model that raised gave nothing: NaN stops the run at this step, as a non-finite
-    # force or state does, and the simulator names the exception (eltrack.plants.bridge).
+    # force or state does, and the simulator names the exception (eltrack._jit.bridge).
     if ok != 0:
         for i in range(out.shape[0]):
             out[i] = np.nan
@@ -649,9 +648,9 @@ def _python_model_gravity_template(p, params, out):
 
 
 # One set of compiled kernels for every Python model: each plant's parameters say which model.
-# Specialized over nothing, for the package digest in their names (eltrack.specialize): numba
-# checks only the stamp of this file, and an edit of the calling convention in bridge.py must
-# not load a cached kernel that calls the model the old way.
+# Specialized over nothing, for the digest of what they reach in their names
+# (eltrack._jit.specialize): numba checks only the stamp of this file, and an edit of the
+# calling convention in bridge.py must not load a cached kernel that calls the model the old way.
 _PYTHON_MODEL_KERNELS = tuple(
     bridge.calls_python(njit(cache=True)(specialize(template, {})))
     for template in (

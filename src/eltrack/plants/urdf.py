@@ -14,7 +14,7 @@ Coriolis matrix alone), nor are joint limits enforced: a reference must stay ins
 
 Pinocchio is a C++ library with Python bindings, which numba cannot call: the plant is a
 :class:`eltrack.plants.el.PythonModel`, called back from the compiled loop once per
-right-hand-side evaluation (:mod:`eltrack.plants.bridge`), with the controller and the
+right-hand-side evaluation (:mod:`eltrack._jit.bridge`), with the controller and the
 integrator compiled.
 
 Install with ``pip install 'eltrack[urdf]'`` (the ``pin`` package, and ``example-robot-data``

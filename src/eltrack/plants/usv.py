@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ..trig import sincos
+from .._jit.trig import sincos
 from .base import Plant, StateGroup, check_factors, load_parameter_data
 
 __all__ = [

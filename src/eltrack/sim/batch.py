@@ -8,7 +8,7 @@ the storage differs. Each run reads its own row of the stacked parameter arrays 
 reference ``R``, controller ``C``) and of the initial states. Its scratch, ``aux`` and RK4
 work arrays are allocated once, at the start of its loop iteration; ``advance`` allocates
 nothing per step and takes its reference-count-free views once per run
-(:mod:`eltrack.sim.borrow`).
+(:mod:`eltrack._jit.borrow`).
 
 What is recorded is the caller's choice: the metric accumulators always (they are folded in at
 every step, whatever the decimation), the state and ``aux`` rows of every ``record_every``-th
@@ -34,11 +34,11 @@ import numpy as np
 from numba import njit, prange
 from numba.core.caching import NullCache
 
+from .._jit import bridge
+from .._jit.specialize import UNBOUND, specialize
 from ..controllers.base import OK, Controller
-from ..plants import bridge
 from ..plants.base import Plant
 from ..references import Reference
-from ..specialize import specialize
 from .closed_loop import (
     ClosedLoop,
     accumulator_size,
@@ -58,10 +58,8 @@ EXTRA_RECORD_ROWS = 2
 
 
 # Globals of the batch template, bound per closed loop by ``specialize`` (as the closed
-# loop's own drivers are); these module-level values are placeholders and are never used.
-NY = SCRATCH = AUX = FAULT = 0
-PARALLEL = False
-advance = None
+# loop's own drivers are).
+NY = SCRATCH = AUX = FAULT = PARALLEL = advance = UNBOUND
 
 
 def _batch_template(
@@ -98,7 +96,7 @@ def _batch_template(
 
 def _disk_cached(dispatcher: Any) -> bool:
     # The closed loop caches a composition on disk only when every component kernel is an
-    # importable module-level function (eltrack.specialize); the batch over it may be
+    # importable module-level function (eltrack._jit.specialize); the batch over it may be
     # cached exactly then, since its name's digest then pins every kernel under it.
     cache = getattr(dispatcher, "_cache", None)
     return cache is not None and not isinstance(cache, NullCache)
@@ -130,7 +128,7 @@ def batch_kernel(loop: ClosedLoop, parallel: bool = True) -> Callable:
     Notes
     -----
     Like the closed loop's drivers, the kernel is a copy of a module-level template
-    specialized on the loop (:mod:`eltrack.specialize`), so numba caches it on disk when
+    specialized on the loop (:mod:`eltrack._jit.specialize`), so numba caches it on disk when
     the loop itself is cached: a new process, a Dask worker, loads it instead of compiling.
     """
     fn = specialize(
@@ -149,7 +147,7 @@ def batch_kernel(loop: ClosedLoop, parallel: bool = True) -> Callable:
     # Without the GIL: a Dask worker's event loop answers the scheduler and sends finished
     # chunks while the next one runs (with it, a chunk's result waited for the end of the
     # next), and chunks in the threads of one worker run side by side. A Python model's
-    # callback (eltrack.plants.bridge) takes the GIL for itself.
+    # callback (eltrack._jit.bridge) takes the GIL for itself.
     return njit(parallel=bool(parallel), cache=_disk_cached(loop.advance), nogil=True)(fn)
 
 

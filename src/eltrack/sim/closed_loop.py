@@ -24,14 +24,14 @@ from typing import Any
 import numpy as np
 from numba import njit, types
 
+from .._jit import bridge
+from .._jit.borrow import borrow
+from .._jit.specialize import UNBOUND, cacheable, reaches_only, specialize
+from .._jit.stack import stack_array
 from ..controllers.base import MONITORS, NONFINITE_CONTROL, NONFINITE_STATE, OK, Controller
-from ..plants import bridge
 from ..plants.base import Plant
 from ..references import Reference
-from ..specialize import cacheable, reaches_only, specialize
-from .borrow import borrow
 from .rk4 import make_rk4_step, rk4_step_template
-from .stack import stack_array
 
 __all__ = [
     "AuxLayout",
@@ -244,7 +244,7 @@ def _eltrack_own(fn: Any) -> bool:
 
     A function made at run time (``<locals>`` in its name, such as a computed-torque model's
     view kernels bound into a built-in template) may call a user's code, and so do the kernels
-    that call a Python model back (:mod:`eltrack.plants.bridge`): neither counts.
+    that call a Python model back (:mod:`eltrack._jit.bridge`): neither counts.
     """
     py = getattr(fn, "py_func", None)
     if py is None or bridge.is_caller(fn):
@@ -323,7 +323,7 @@ def compile_driver(
     """
     if loop.compiled and not loop.rhs.signatures:
         # The types the driver's RK4 stages pass, whatever the caller's arrays are (read-only,
-        # say): the driver hands on borrowed views (eltrack.sim.borrow), writable C-contiguous
+        # say): the driver hands on borrowed views (eltrack._jit.borrow), writable C-contiguous
         # float64 arrays of the same dimensions.
         def view(a: np.ndarray) -> types.Array:
             return types.Array(types.float64, np.ndim(a), "C")
@@ -334,12 +334,11 @@ def compile_driver(
     loop.advance(y, 0, 0, n_steps, dt, record_every, t_late, args, work, rec_y, rec_aux, acc)
 
 
-# Globals of the driver templates below, bound per composition by ``specialize``; these
-# module-level values are placeholders and are never used.
-N = NU = NX = NY = O_REF = O_OUT = OUT_SIZE = O_P = O_U = O_Z1 = O_MON = FAULT = 0
-plant_rhs = plant_output = plant_actuator = reference_kernel = controller_kernel = None
-controller_monitor = None
-rhs = sample = step = keep_last = borrow_fn = accumulate_fn = plant_state = stack_x = None
+# Globals of the driver templates below, bound per composition by ``specialize``.
+N = NU = NX = NY = O_REF = O_OUT = OUT_SIZE = O_P = O_U = O_Z1 = O_MON = FAULT = UNBOUND
+plant_rhs = plant_output = plant_actuator = reference_kernel = controller_kernel = UNBOUND
+controller_monitor = UNBOUND
+rhs = sample = step = keep_last = borrow_fn = accumulate_fn = plant_state = stack_x = UNBOUND
 
 
 def _plant_state_copy_template(y):

@@ -11,13 +11,13 @@ from collections.abc import Callable
 
 from numba import njit
 
-from ..specialize import specialize
+from .._jit.specialize import UNBOUND, specialize
 
 __all__ = ["make_rk4_step"]
 
 
 # The right-hand side a specialized copy of the template calls; bound by ``specialize``.
-rhs = None
+rhs = UNBOUND
 
 
 def rk4_step_template(t, y, dt, k1, args, work, y_new):

@@ -9,9 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 import xarray as xr
 
+from .._jit import bridge
 from ..controllers.base import INTERRUPTED, MODEL_RAISED, OK, Controller
 from ..interrupts import Interrupted, stop_requests
-from ..plants import bridge
 from ..plants.base import Plant
 from ..references import Reference
 from ..result import make_dataset, step_location

@@ -1,0 +1,81 @@
+"""Cache keys of specialized templates: what a composition's machine code depends on."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from eltrack._jit.specialize import UNBOUND, _Reach, specialize
+from eltrack.controllers import ranb
+
+KERNEL = """
+from numba import njit
+
+@njit
+def kernel(x):
+    return {body}
+"""
+
+TEMPLATE = """
+from eltrack._jit.specialize import UNBOUND
+from {kernel_module} import kernel
+
+SIZE = UNBOUND
+other = UNBOUND
+
+def template(x):
+    return kernel(x) + SIZE
+"""
+
+
+def _write_modules(tmp_path: Path, tag: str) -> tuple[object, Path, Path]:
+    kernel_file = tmp_path / f"kernel_{tag}.py"
+    kernel_file.write_text(textwrap.dedent(KERNEL.format(body="x + 1.0")))
+    template_file = tmp_path / f"template_{tag}.py"
+    template_file.write_text(TEMPLATE.format(kernel_module=f"kernel_{tag}"))
+    (tmp_path / f"unrelated_{tag}.py").write_text("VALUE = 1\n")
+    sys.path.insert(0, str(tmp_path))
+    try:
+        module = importlib.import_module(f"template_{tag}")
+    finally:
+        sys.path.remove(str(tmp_path))
+    return module, kernel_file, tmp_path / f"unrelated_{tag}.py"
+
+
+def test_key_follows_the_sources_the_template_reaches(tmp_path: Path) -> None:
+    module, kernel_file, unrelated = _write_modules(tmp_path, "reach")
+    name = specialize(module.template, {"SIZE": 3}).__qualname__
+    assert specialize(module.template, {"SIZE": 3}).__qualname__ == name
+    assert specialize(module.template, {"SIZE": 4}).__qualname__ != name
+
+    unrelated.write_text("VALUE = 2  # an edit of a file the template does not reach\n")
+    assert specialize(module.template, {"SIZE": 3}).__qualname__ == name
+
+    # The kernel's file, reached through the template's globals: its edit is a new key (the
+    # size changes too, so the key cannot hang on the file's time stamp alone).
+    kernel_file.write_text(textwrap.dedent(KERNEL.format(body="x + 2.00")))
+    assert specialize(module.template, {"SIZE": 3}).__qualname__ != name
+
+
+def test_unbound_placeholder_is_named(tmp_path: Path) -> None:
+    module, _, _ = _write_modules(tmp_path, "unbound")
+    with pytest.raises(TypeError, match=r"template_unbound\.template.*SIZE"):
+        specialize(module.template, {})
+    # A placeholder the template does not read needs no binding.
+    assert module.other is UNBOUND
+    specialize(module.template, {"SIZE": 1})
+
+
+def test_law_key_reads_its_own_sources_only() -> None:
+    # The paper law's template reaches the law, its network and linear algebra; an edit of the
+    # command line or of the campaign code must leave its cache entry valid.
+    glb = dict(ranb._ranb_template.__globals__, N=3, Q=5)
+    reach = _Reach()
+    reach.function(ranb._ranb_template, glb)
+    names = {Path(f).name for f in reach.files}
+    assert {"ranb.py", "linalg.py", "rbf.py"} <= names
+    assert not names & {"cli.py", "campaign.py", "scenario.py", "plots.py"}
