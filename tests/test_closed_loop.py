@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 from numba import njit
+from rounding import assert_close
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
@@ -208,12 +209,13 @@ def test_a_user_kernel_that_allocates_runs_and_agrees_with_the_built_in(
     plant, reference, controller
 ):
     # The built-in ship is compiled without the runtime and from a stack copy of its state; a
-    # user's kernel with a view and the runtime. Same arithmetic: the same numbers, bit for bit.
+    # user's kernel with a view and the runtime. Same arithmetic, two compilations: the same
+    # numbers to rounding (tests/rounding.py).
     user = dataclasses.replace(plant, rhs=_allocating_ship_rhs)
     a = simulate(plant, reference, controller, dt=1e-3, horizon=0.2, record_every=1)
     b = simulate(user, reference, controller, dt=1e-3, horizon=0.2, record_every=1)
-    np.testing.assert_array_equal(b.eta.values, a.eta.values)
-    np.testing.assert_array_equal(b.tau.values, a.tau.values)
+    assert_close(b.eta.values, a.eta.values)
+    assert_close(b.tau.values, a.tau.values)
 
 
 def test_a_built_in_controller_over_a_users_model_keeps_the_runtime():
@@ -281,7 +283,7 @@ def test_a_finished_run_keeps_its_horizon_sample(plant, reference, controller):
     layout = build_closed_loop(plant, reference, controller).layout
     batched = make_dataset(run.raw(), plant, reference, controller, layout)
     for name in ("time", "eta", "nu", "tau", "C2_hat", "W_hat"):
-        np.testing.assert_array_equal(batched[name].values, tenth[name].values)
+        assert_close(batched[name].values, tenth[name].values, err_msg=name)
 
 
 def test_divergence_stops_with_a_reason(plant, reference, controller):

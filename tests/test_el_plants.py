@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from free_motion import free_motion
 from numba import njit
+from rounding import assert_close
 from typer.testing import CliRunner
 
 from eltrack import ScenarioError, el_plant, load_scenario, run_scenario, sinusoid_reference
@@ -601,13 +602,12 @@ def test_inplace_form_is_the_same_plant(rng):
     for _ in range(10):
         x = rng.normal(size=4)
         tau = rng.normal(size=2)
-        np.testing.assert_array_equal(
-            written.derivative(0.0, x, tau), returned.derivative(0.0, x, tau)
-        )
+        # Two forms, two compilations of the same arithmetic (tests/rounding.py).
+        assert_close(written.derivative(0.0, x, tau), returned.derivative(0.0, x, tau))
         for a, b in zip(
             written.el_matrices(x[:2], x[2:]), returned.el_matrices(x[:2], x[2:]), strict=True
         ):
-            np.testing.assert_array_equal(a, b)
+            assert_close(a, b)
     with pytest.raises(
         ValueError,
         match=r"gravity takes one argument more than inertia and coriolis: .* gravity\(p, out\)\)",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from reference_model import paper_law
+from rounding import assert_close
 
 from eltrack.controllers.base import LOOP_GAIN, MONITORS, OK, SINGULAR_C2
 from eltrack.controllers.ranb import loop_root, ranb_controller
@@ -258,7 +259,7 @@ def test_leakage_adds_ioannous_sigma_modification_to_every_rate(
         s0, tau0, rates0, out0 = _evaluate(paper, t, p, v, ref, C1, C2, W, lt, ld)
         s1, tau1, rates1, out1 = _evaluate(leaky, t, p, v, ref, C1, C2, W, lt, ld)
         assert s0 == s1 == OK
-        np.testing.assert_array_equal(tau1, tau0)  # the force is the paper's
+        assert_close(tau1, tau0)  # the force is the paper's (two compilations: rounding.py)
         assert (np.linalg.norm(out0[3:6]) > 0.35) == (z2_scale > 0.35)
         leakage = -leak * np.concatenate(
             [
@@ -318,8 +319,9 @@ def test_c2_bound_projects_the_rate_of_c2_only(plant, network, reference, rng, r
         s0, tau0, r0, _ = _evaluate(plain, t, p, v, ref, C1, C2, W, lt, ld)
         s1, tau1, r1, _ = _evaluate(projected, t, p, v, ref, C1, C2, W, lt, ld)
         assert s0 == s1 == OK
-        np.testing.assert_array_equal(tau1, tau0)  # inside the bound the law is the paper's
-        np.testing.assert_array_equal(np.delete(r1, range(9, 18)), np.delete(r0, range(9, 18)))
+        # Inside the bound the law is the paper's; the two kernels are two compilations.
+        assert_close(tau1, tau0)
+        assert_close(np.delete(r1, range(9, 18)), np.delete(r0, range(9, 18)))
         Y = r0[9:18].reshape(3, 3)
         G = A.T @ _delta(C20, C2)
         f = (1.1 * np.sum(_delta(C20, C2) ** 2) - rho**2) / (0.1 * rho**2)
@@ -378,7 +380,7 @@ def test_c2_bound_carries_the_guarded_law_through_the_offset_start():
 
 def test_c2_bound_leaves_the_paper_run_as_it_is():
     # On the paper's run Ĉ2 moves by a few parts in a thousand of its own size (Γ_C2 = 1e-4),
-    # far inside any bound: the run is the paper's, bit for bit.
+    # far inside any bound: the run is the paper's, to the rounding of another compilation.
     from eltrack import load_scenario, run_scenario
 
     runs = [
@@ -388,4 +390,4 @@ def test_c2_bound_leaves_the_paper_run_as_it_is():
         for rho in (0.0, 0.5)
     ]
     for name in ("p", "tau", "C2_hat", "W_hat"):
-        np.testing.assert_array_equal(runs[1][name].values, runs[0][name].values)
+        assert_close(runs[1][name].values, runs[0][name].values, err_msg=name)

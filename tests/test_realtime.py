@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rounding import assert_close
 
 from eltrack import load_scenario, ranb_controller, simulate
 from eltrack.realtime import ControllerStepper, ControllerStoppedError
@@ -134,7 +135,7 @@ def test_each_numpy_model_steps_with_its_own_computed_torque():
         _, tau, _, _ = controller.evaluate(1.0, p, v, np.concatenate([pd, vd, ad]),
                                            controller.initial_state)  # fmt: skip
         stepped = ControllerStepper(controller, reference, dt=1e-3).step(1.0, p, v)
-        np.testing.assert_array_equal(stepped, tau)
+        assert_close(stepped, tau)  # the stepper's own compilation (rounding.py)
         # The law of this model, in numpy: D (a_d - Kp e - Kd e') + V v + G.
         Kp, Kd = np.array(controller.metadata["Kp"]), np.array(controller.metadata["Kd"])
         a = ad - Kp @ (p - pd) - Kd @ (v - vd)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from numba import njit
@@ -56,6 +58,7 @@ def test_sincos_of_special_and_far_arguments_is_the_c_librarys():
     s, c = np.empty_like(x), np.empty_like(x)
     _pairs(x, s, c)
     with np.errstate(invalid="ignore"):
-        np.testing.assert_array_equal(s, np.sin(x))
-        np.testing.assert_array_equal(c, np.cos(x))
+        # The C library's own functions, not numpy's (which may use its own SIMD kernels).
+        np.testing.assert_array_equal(s, [math.sin(v) if np.isfinite(v) else np.nan for v in x])
+        np.testing.assert_array_equal(c, [math.cos(v) if np.isfinite(v) else np.nan for v in x])
     assert np.signbit(s[1])  # sin(-0) = -0
