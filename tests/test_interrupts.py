@@ -1,269 +1,106 @@
-"""Ctrl-C in the campaign command: never lost, never in the middle of the cluster's start."""
+"""Ctrl-C as a request: noted by the handler, acted on at safe points, never lost."""
 
 from __future__ import annotations
 
-import _thread
 import gc
-import logging
-import os
 import signal
 import sys
 import threading
-import time
-import weakref
 
 import numpy as np
 import pytest
 
-from eltrack import campaign_cli
-from eltrack.interrupts import held_interrupts, interrupts_outside_finalizers, stop_requests
-
-
-def _busy(seconds: float) -> None:
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        time.sleep(0.005)
-
-
-def _signal_here() -> None:
-    os.kill(os.getpid(), signal.SIGINT)
-    for _ in range(1000):  # the handler runs at this loop's first check, in the finalizer
-        pass
+from eltrack.interrupts import stop_requests
 
 
 class _Finalized:
     def __del__(self) -> None:
-        _signal_here()
+        signal.raise_signal(signal.SIGINT)
 
 
-class _Object:
-    pass
-
-
-def _in_del() -> None:
-    _Finalized()
-
-
-def _in_weakref_callback() -> None:
-    obj = _Object()
-    ref = weakref.ref(obj, lambda _: _signal_here())
-    del obj
-    assert ref() is None
-
-
-def _in_weakref_finalize() -> None:
-    obj = _Object()
-    weakref.finalize(obj, _signal_here)
-    del obj
-
-
-def _in_generator_closed_by_collection() -> None:
-    def counting():
-        try:
-            yield 1
-        finally:
-            _signal_here()
-
-    it = counting()
-    next(it)
-    del it
-
-
-def _in_gc_callback() -> None:
-    def callback(phase, info):
-        if phase == "start":
-            _signal_here()
-
-    gc.callbacks.append(callback)
-    try:
-        gc.collect()
-    finally:
-        gc.callbacks.remove(callback)
-
-
-def _seconds_to_interrupt(handler, finalize=_in_del) -> float | None:
-    """Run a finalizer that gets SIGINT, then wait up to 2 s: how long after the finalizer's
-    call the KeyboardInterrupt came (0 if during it), or None."""
-    previous = signal.signal(signal.SIGINT, handler)
-    returned = []
-    try:
-        try:
-            with interrupts_outside_finalizers():
-                # The call may take long (a full collection in a large process): the time
-                # that counts is from its end.
-                finalize()
-                returned.append(time.monotonic())
-                _busy(2.0)
-        except KeyboardInterrupt:
-            return time.monotonic() - returned[0] if returned else 0.0
-        return None
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
-@pytest.mark.parametrize(
-    "finalize",
-    [
-        _in_del,
-        _in_weakref_callback,
-        _in_weakref_finalize,
-        _in_generator_closed_by_collection,
-        _in_gc_callback,
-    ],
-)
-def test_a_ctrl_c_handled_inside_a_finalizer_is_raised_outside_it(finalize, capfd):
-    # Python drops an exception raised in a finalizer; distributed's Future.__del__ runs in
-    # the campaign's main thread, so the signal can be handled there (seen: one Ctrl-C in
-    # eight lost by the command).
-    waited = _seconds_to_interrupt(signal.default_int_handler, finalize)
-    assert waited is not None and waited < 0.5
-    assert "Exception ignored" not in capfd.readouterr().err
-
-
-def test_an_interrupt_redelivered_while_the_hook_still_runs_is_not_lost(monkeypatch, capfd):
-    # The hook starts the thread that redelivers the interrupt; on a loaded machine the main
-    # thread can still be inside that start when the 10 ms are up, and an exception raised in
-    # the hook is dropped as well (seen once in a test run: "Exception ignored in
-    # sys.unraisablehook", and the campaign ran on). Here the start always outlasts them.
-    class SlowStart(threading.Timer):
-        def start(self) -> None:
-            super().start()
-            if threading.current_thread() is threading.main_thread():
-                time.sleep(0.05)
-
-    monkeypatch.setattr(threading, "Timer", SlowStart)
-    waited = _seconds_to_interrupt(signal.default_int_handler)
-    assert waited is not None and waited < 0.5
-    assert "Exception ignored" not in capfd.readouterr().err
-
-
-def test_an_interrupt_redelivered_while_the_hook_reports_another_error_is_not_lost(
-    monkeypatch, capfd
-):
-    # Right after the dropped Ctrl-C, another finalizer fails, and the hook that was there
-    # before (pytest's, rich's redirected stderr in the command) takes its time to report it:
-    # the redelivery must wait for that too.
-    def slow_report(unraisable) -> None:
-        deadline = time.monotonic() + 0.05
-        while time.monotonic() < deadline:
-            pass
-        sys.stderr.write(f"reported {unraisable.exc_type.__name__}\n")
-
-    class _Failing:
-        def __del__(self) -> None:
-            raise ValueError("another finalizer's error")
-
-    monkeypatch.setattr(sys, "unraisablehook", slow_report)
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        with pytest.raises(KeyboardInterrupt), interrupts_outside_finalizers():
-            _Finalized()
-            _Failing()
-            _busy(1.0)
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    err = capfd.readouterr().err
-    assert "reported ValueError" in err
-    assert "Exception ignored" not in err
-
-
-def test_an_interrupt_redelivered_as_the_block_ends_is_raised_by_the_block(monkeypatch):
-    # The redelivery marks SIGINT from its timer thread while the block is ending: the mark
-    # must come before the block's end (which then raises it), not after, in the caller's
-    # code. Here the mark is slow enough for the block to end in between, if it may.
-    ended = threading.Event()
-    mark = _thread.interrupt_main
-
-    def slow_mark(*args) -> None:
-        ended.wait(0.3)
-        mark(*args)
-
-    monkeypatch.setattr(_thread, "interrupt_main", slow_mark)
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    where = "nowhere"
-    try:
-        try:
-            with interrupts_outside_finalizers():
-                _Finalized()
-                _busy(0.2)
-            ended.set()
-            _busy(0.6)
-        except KeyboardInterrupt:
-            where = "after the block" if ended.is_set() else "from the block"
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    assert where == "from the block"
-
-
-def test_an_interrupt_due_when_the_block_ends_is_raised_by_the_block():
-    # A local's finalizer runs as the function returns, inside the decorator: the
-    # KeyboardInterrupt must come from the call, not later in the caller's code.
-    @interrupts_outside_finalizers()
-    def run() -> str:
-        finalized = _Finalized()  # noqa: F841 - let go of as the frame goes
-        return "result"
-
-    hook = sys.unraisablehook
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
+def test_a_block_notes_the_first_signal_raises_the_second_and_puts_the_handler_back():
+    previous = signal.getsignal(signal.SIGINT)
+    with stop_requests() as requested:
+        assert not requested()
+        signal.raise_signal(signal.SIGINT)
+        assert requested()
         with pytest.raises(KeyboardInterrupt):
-            run()
-        _busy(0.1)  # nothing comes after
+            signal.raise_signal(signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is previous
+    # The answer stays after the block, and the next block starts afresh.
+    assert requested()
+    with stop_requests() as again:
+        assert not again()
+
+
+def test_a_signal_in_a_finalizer_is_noted_not_lost(capfd):
+    # Python drops an exception raised in a finalizer (distributed's Future.__del__ runs in
+    # the campaign's main thread): a handler that raised would lose the Ctrl-C there.
+    with stop_requests() as requested:
+        _Finalized()
+        gc.collect()
+        assert requested()
+    assert "Exception ignored" not in capfd.readouterr().err
+
+
+def test_nested_blocks_share_their_requests():
+    # A campaign's replay (a run with its own block) inside the campaign's block: a Ctrl-C
+    # during the inner one stops the outer one too, and a second raises at once.
+    with stop_requests() as outer:
+        with stop_requests() as inner:
+            signal.raise_signal(signal.SIGINT)
+            assert inner() and outer()
+            with pytest.raises(KeyboardInterrupt):
+                signal.raise_signal(signal.SIGINT)
+        assert outer()
+        # The inner block did not take the outer one's handler away.
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_sigterm_is_a_request_too_when_asked_and_its_default_comes_back():
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+    with stop_requests((signal.SIGINT, signal.SIGTERM)) as requested:
+        # Replaced, or the signal below would end the test process.
+        assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+        signal.raise_signal(signal.SIGTERM)
+        assert requested()
+        # A second, whose default would end the process, raises instead: what is open closes.
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGTERM)
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_an_ignored_signal_and_other_threads_are_left_alone():
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with stop_requests() as requested:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            signal.raise_signal(signal.SIGINT)
+            assert not requested()
     finally:
         signal.signal(signal.SIGINT, previous)
-    assert sys.unraisablehook is hook
-
-
-def test_the_command_s_handler_gets_the_interrupt_from_outside_the_finalizer_too():
-    level = logging.getLogger("distributed").level
-    try:
-        waited = _seconds_to_interrupt(campaign_cli._interrupt)
-    finally:
-        logging.getLogger("distributed").setLevel(level)
-    assert waited is not None and waited < 0.5
-    # ...and remembers it, for a KeyboardInterrupt that a library might catch.
-    assert campaign_cli._INTERRUPTED.is_set()
-    campaign_cli._INTERRUPTED.clear()
-
-
-def test_a_signal_during_a_held_block_reaches_its_handler_when_the_block_ends():
     seen = []
 
-    def record(signum, frame):
-        seen.append(signum)
+    def in_a_thread() -> None:
+        with stop_requests() as requested:
+            seen.append((signal.getsignal(signal.SIGINT), requested()))
 
-    previous = signal.signal(signal.SIGINT, record)
+    thread = threading.Thread(target=in_a_thread)
+    thread.start()
+    thread.join()
+    assert seen == [(signal.default_int_handler, False)]
+
+
+def test_a_second_signal_goes_to_the_program_s_own_handler():
+    calls = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: calls.append(signum))
     try:
-        with held_interrupts():
-            os.kill(os.getpid(), signal.SIGINT)
-            _busy(0.05)
-            inside = list(seen)
-        after = list(seen)
-        assert signal.getsignal(signal.SIGINT) is record
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    assert inside == [] and after == [signal.SIGINT]
-
-
-def test_the_default_handler_raises_after_the_held_block_and_a_second_signal_inside_it():
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        finished = False
-        with pytest.raises(KeyboardInterrupt), held_interrupts():
-            os.kill(os.getpid(), signal.SIGINT)
-            _busy(0.05)
-            finished = True
-        assert finished
-        # Pressed twice, Ctrl-C is not held: the block stops at the second.
-        reached = False
-        with pytest.raises(KeyboardInterrupt), held_interrupts():
-            os.kill(os.getpid(), signal.SIGINT)
-            _busy(0.05)
-            os.kill(os.getpid(), signal.SIGINT)
-            _busy(0.05)
-            reached = True
-        assert not reached
-        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        with stop_requests() as requested:
+            signal.raise_signal(signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)
+            assert requested() and calls == [signal.SIGINT]
     finally:
         signal.signal(signal.SIGINT, previous)
 
@@ -277,16 +114,6 @@ def _ship(horizon: float):
     return load_scenario(
         "paper_usv", {"simulation.horizon": horizon, "simulation.record_every": 10}
     )
-
-
-def test_stop_requests_notes_the_first_signal_and_passes_the_second_on():
-    with stop_requests() as requested:
-        assert not requested()
-        signal.raise_signal(signal.SIGINT)
-        assert requested()
-        with pytest.raises(KeyboardInterrupt):
-            signal.raise_signal(signal.SIGINT)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_ctrl_c_during_a_run_keeps_the_steps_taken_bit_for_bit():

@@ -71,6 +71,6 @@ def test_the_package_and_the_command_line_import_no_simulation_module():
     # What lets `eltrack campaign` start its workers' fork server before its own imports.
     heavy = {"numba", "xarray", "distributed", "matplotlib", "scipy", "pandas"}
     assert not heavy & _imported_after("import eltrack")
-    assert not heavy & _imported_after("import eltrack.cli, eltrack.forkserver")
+    assert not heavy & _imported_after("import eltrack.cli, eltrack.campaign.forkserver")
     # And a name, once asked for, brings its module.
     assert "eltrack.sim.simulate" in _imported_after("import eltrack; eltrack.simulate")

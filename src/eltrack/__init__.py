@@ -6,8 +6,8 @@ controller -> simulator -> result (xarray Dataset) -> metrics, plots.
 The names below are imported on first use (PEP 562): ``import eltrack``, and the ``eltrack``
 command before it knows which command it runs, then cost milliseconds instead of the second
 that importing numba, xarray and Dask takes. That second matters to ``eltrack campaign``,
-which starts its workers' fork server first (:mod:`eltrack.forkserver`) so that the workers'
-imports run beside the command's own.
+which starts its workers' fork server first (:mod:`eltrack.campaign.forkserver`) so that the
+workers' imports run beside the command's own.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ __version__ = "0.1.0"
 # Public name -> (module, name in it). The TYPE_CHECKING imports below list the same pairs for
 # type checkers and editors, and __all__ names them again; a test keeps the three equal.
 _EXPORTS: dict[str, tuple[str, str]] = {
-    "Campaign": (".campaign", "Campaign"),
-    "CampaignError": (".campaign", "CampaignError"),
-    "CampaignRun": (".campaign", "CampaignRun"),
+    "Campaign": (".campaign.spec", "Campaign"),
+    "CampaignError": (".campaign.spec", "CampaignError"),
+    "CampaignRun": (".campaign.session", "CampaignRun"),
     "Comparison": (".compare", "Comparison"),
     "Controller": (".controllers.base", "Controller"),
     "ControllerStepper": (".realtime", "ControllerStepper"),
@@ -42,14 +42,14 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "computed_torque_controller": (".controllers.computed_torque", "computed_torque_controller"),
     "el_plant": (".plants.el", "el_plant"),
     "figure_eight_reference": (".references", "figure_eight_reference"),
-    "load_campaign": (".campaign", "load_campaign"),
+    "load_campaign": (".campaign.spec", "load_campaign"),
     "load_dataset": (".result", "load_dataset"),
     "load_scenario": (".scenario", "load_scenario"),
     "model_plant": (".plants.el", "model_plant"),
-    "open_campaign": (".campaign", "open_campaign"),
+    "open_campaign": (".campaign.store", "open_campaign"),
     "pid_controller": (".controllers.pid", "pid_controller"),
     "ranb_controller": (".controllers.ranb", "ranb_controller"),
-    "run_campaign": (".campaign", "run_campaign"),
+    "run_campaign": (".campaign.run", "run_campaign"),
     "run_comparison": (".compare", "compare"),
     "run_scenario": (".experiment", "run_scenario"),
     "run_sweep": (".sweep", "sweep"),
@@ -131,12 +131,12 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:
-    from .campaign import Campaign as Campaign
-    from .campaign import CampaignError as CampaignError
-    from .campaign import CampaignRun as CampaignRun
-    from .campaign import load_campaign as load_campaign
-    from .campaign import open_campaign as open_campaign
-    from .campaign import run_campaign as run_campaign
+    from .campaign.run import run_campaign as run_campaign
+    from .campaign.session import CampaignRun as CampaignRun
+    from .campaign.spec import Campaign as Campaign
+    from .campaign.spec import CampaignError as CampaignError
+    from .campaign.spec import load_campaign as load_campaign
+    from .campaign.store import open_campaign as open_campaign
     from .compare import Comparison as Comparison
     from .compare import compare as run_comparison
     from .controllers.base import Controller as Controller

@@ -130,9 +130,14 @@ def _writing(out: Path) -> Iterator[None]:
     try:
         yield
     except OSError as exc:
+        from .report import INCOMPLETE
+
+        marker = out / INCOMPLETE
+        # A run's folder says it is incomplete (compare's and sweep's files are not marked).
+        note = f"; {marker} marks the folder incomplete" if marker.is_file() else ""
         err_console.print(
             f"[bold red]error:[/] writing into {escape(str(out))}: {escape(str(exc))} (the "
-            "files written before are whole; the one that failed is not there)",
+            f"files written before are whole; the one that failed is not there{escape(note)})",
             highlight=False,
             soft_wrap=True,
         )
@@ -148,9 +153,8 @@ def _interrupted(where: str, kept: str) -> typer.Exit:
 
 def _execute(scenario: Scenario, out: Path) -> None:
     from .experiment import run_scenario
-    from .interrupts import kept_on_interrupt
-    from .plots import save_paper_figures
-    from .report import metrics_table, write_run
+    from .interrupts import Interrupted, kept_on_interrupt
+    from .report import INCOMPLETE, metrics_table, write_run_folder
     from .scenario import ScenarioError
 
     _imported()
@@ -165,25 +169,47 @@ def _execute(scenario: Scenario, out: Path) -> None:
         highlight=False,
     )
     start = time.perf_counter()
-    with Progress(
-        SpinnerColumn(),
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.percentage:>5.1f}%"),
-        TimeRemainingColumn(),
-        console=console,
-        transient=True,
-    ) as progress:
-        task = progress.add_task("compiling the closed loop", total=1.0)
+    # What a Ctrl-C that ends the command interrupted: the kernel's compilation (before the
+    # first stretch of steps reports), the steps (a second Ctrl-C: the first stops the run
+    # and its files are written), or the write.
+    phase = "compiling"
+    try:
+        with Progress(
+            SpinnerColumn(),
+            TextColumn("{task.description}"),
+            BarColumn(),
+            TextColumn("{task.percentage:>5.1f}%"),
+            TimeRemainingColumn(),
+            console=console,
+            transient=True,
+        ) as progress:
+            task = progress.add_task("compiling the closed loop", total=1.0)
 
-        def update(fraction: float) -> None:
-            progress.update(task, completed=fraction, description="simulating")
+            def update(fraction: float) -> None:
+                nonlocal phase
+                phase = "simulating"
+                progress.update(task, completed=fraction, description="simulating")
 
-        ds, stop = kept_on_interrupt(run_scenario, scenario, progress=update)
-        progress.update(task, description="writing results")
-        with _writing(out):
-            metrics = write_run(ds, out, figures=False)
-            drawn = save_paper_figures(ds, out)
+            ds, stop = kept_on_interrupt(run_scenario, scenario, progress=update)
+            phase = "writing"
+            progress.update(task, description="writing results")
+            with _writing(out):
+                metrics, drawn = write_run_folder(ds, out)
+    except KeyboardInterrupt as exc:
+        if phase == "writing":
+            kept = "" if not isinstance(exc, Interrupted) else " before its next file"
+            raise _interrupted(
+                f"while writing {out}{kept}",
+                f"the folder is incomplete ({escape(str(out / INCOMPLETE))} says so, and it "
+                "has no metrics.json); run the same command again to replace it",
+            ) from None
+        if phase == "compiling":
+            raise _interrupted(
+                "while the closed loop was being compiled", "nothing was simulated or written"
+            ) from None
+        raise _interrupted(
+            "again during the simulation", "it stopped at once, and nothing was written"
+        ) from None
     total = time.perf_counter() - start
     console.print(metrics_table(metrics, title=f"{scenario.name}: metrics"))
     console.print(
@@ -280,13 +306,13 @@ def campaign(
 ) -> None:
     """Run a campaign of many runs (Monte Carlo, sweeps) on Dask; resumable."""
     if scheduler is None:
-        from .forkserver import start_forkserver
+        from .campaign.forkserver import start_forkserver
 
         # First: the fork server imports what the workers need while this process imports
         # the same for itself.
         start_forkserver()
     try:
-        from .campaign_cli import run_campaign_command
+        from .campaign.cli import run_campaign_command
     except KeyboardInterrupt:
         raise typer.Exit(_interrupted_before_start()) from None
 

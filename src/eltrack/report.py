@@ -9,11 +9,23 @@ from typing import Any
 import xarray as xr
 from rich.table import Table
 
+from .atomic import atomic_path
+from .interrupts import Interrupted, stop_requests
 from .metrics import compute_metrics, write_json
-from .plots import save_paper_figures
+from .plots import PAPER_FIGURES, save_paper_figures, thin
 from .result import save_dataset
 
-__all__ = ["write_run", "metrics_table"]
+__all__ = ["INCOMPLETE", "metrics_table", "write_run", "write_run_folder"]
+
+INCOMPLETE = "INCOMPLETE"
+"""The file that marks a run's folder whose files are not all written (see
+:func:`write_run_folder`)."""
+
+_INCOMPLETE_TEXT = """\
+This folder's files were being written when the command stopped (Ctrl-C, a full disk): some
+are missing, and metrics.json is written last, so it is not here. Each file that is here is
+whole. Run the same command again to write the folder anew; this file goes once it is done.
+"""
 
 
 def write_run(
@@ -41,6 +53,57 @@ def write_run(
     if figures:
         save_paper_figures(ds, out, None if figures is True else figures)
     return metrics
+
+
+def write_run_folder(ds: xr.Dataset, out_dir: str | Path) -> tuple[dict[str, Any], list[Path]]:
+    """Write a run's folder: ``results.nc``, the figures, then ``metrics.json``.
+
+    The folder is marked incomplete (a file :data:`INCOMPLETE`, which says so) before the
+    first file and the mark is removed after the last, and an earlier ``metrics.json`` is
+    removed first: a folder with a ``metrics.json`` and no mark holds one run, whole, and
+    writing it again replaces whatever an interrupted write left (a figure the run cannot
+    have is removed, :func:`eltrack.plots.save_paper_figures`). A first Ctrl-C during the
+    write is noted and the write stops before its next file (:mod:`eltrack.interrupts`).
+
+    Returns
+    -------
+    metrics : dict
+        The run's metrics, as ``metrics.json`` holds them.
+    figures : list of Path
+        The figure files written.
+
+    Raises
+    ------
+    eltrack.interrupts.Interrupted
+        Ctrl-C: the files written so far are its ``result``; the mark stays.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out / INCOMPLETE) as tmp:
+        tmp.write_text(_INCOMPLETE_TEXT)
+    (out / "metrics.json").unlink(missing_ok=True)
+    metrics = compute_metrics(ds)
+    written: list[Path] = []
+    figures: list[Path] = []
+    with stop_requests() as stop_requested:
+
+        def next_file() -> None:
+            if stop_requested():
+                raise Interrupted(written, f"while writing {out}")
+
+        save_dataset(ds, out / "results.nc")
+        written.append(out / "results.nc")
+        thinned = thin(ds)
+        for name in PAPER_FIGURES:
+            next_file()
+            drawn = save_paper_figures(thinned, out, (name,))
+            figures += drawn
+            written += drawn
+        next_file()
+        write_json(metrics, out / "metrics.json")
+        written.append(out / "metrics.json")
+    (out / INCOMPLETE).unlink()
+    return metrics, figures
 
 
 def _fmt(value: Any) -> str:

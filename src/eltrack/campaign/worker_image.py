@@ -1,6 +1,6 @@
 """What every campaign worker starts from: a module imported for its effect.
 
-The workers' fork server (:mod:`eltrack.forkserver`) imports it, and each worker process is
+The workers' fork server (:mod:`eltrack.campaign.forkserver`) imports it, and each worker process is
 a fork of that server. So the server does, once, what every worker would otherwise do first:
 import Dask's worker, the campaign's task and the batched kernel it calls, and matplotlib's
 figure and backends (for the worst run's figures, drawn on the workers); set up numba's CPU
@@ -29,7 +29,8 @@ import matplotlib.backends.backend_svg  # noqa: E402, F401
 import matplotlib.figure  # noqa: E402, F401
 import numpy as np  # noqa: E402
 
-import eltrack.campaign  # noqa: E402, F401
+import eltrack.campaign.report  # noqa: E402, F401
+import eltrack.campaign.task  # noqa: E402, F401
 import eltrack.sim.batch  # noqa: E402, F401
 from eltrack._jit.linalg import norm2  # noqa: E402
 

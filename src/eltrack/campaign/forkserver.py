@@ -18,7 +18,7 @@ import sys
 __all__ = ["PRELOAD", "SERVER_ENVIRONMENT", "start_forkserver"]
 
 # The workers' starting point: imports, numba set up, objects frozen (see the module).
-PRELOAD = ["eltrack.worker_image"]
+PRELOAD = ["eltrack.campaign.worker_image"]
 
 # distributed's nanny sets these before it spawns a worker (its default
 # ``distributed.nanny.pre-spawn-environ``): read when the libraries load, so a forked worker

@@ -7,10 +7,8 @@ from __future__ import annotations
 
 import logging
 import signal
-import threading
 import time
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -29,16 +27,12 @@ from rich.progress import (
 from rich.table import Table
 from rich.text import Text
 
-from .campaign import (
-    Campaign,
-    CampaignError,
-    check_folder,
-    check_scheduler_address,
-    load_campaign,
-    open_campaign,
-    run_campaign,
-)
-from .scenario import ScenarioError, parse_overrides
+from ..interrupts import stop_requests
+from ..scenario import ScenarioError, parse_overrides
+from .report import summary_rows, write_runs_csv
+from .run import check_scheduler_address, run_campaign
+from .spec import Campaign, CampaignError, load_campaign
+from .store import check_folder, finished_chunks, open_campaign
 
 __all__ = ["run_campaign_command"]
 
@@ -56,41 +50,24 @@ class _RateColumn(ProgressColumn):
         return Text("" if speed is None else f"{speed:.3g} runs/s", style="progress.data.speed")
 
 
-# Set by the handler below: the command stops at its next step even if a library caught the
-# KeyboardInterrupt raised for the signal.
-_INTERRUPTED = threading.Event()
-
-
-def _interrupt(signum: int, frame: FrameType | None) -> None:
-    # Ctrl-C and SIGTERM (a batch scheduler's kill, a closed terminal) take one path: cancel
-    # the chunks in flight, keep the finished ones, shut the workers down. The cluster's
-    # complaints about the tasks it is told to forget are expected then, not news. While the
-    # campaign runs, a signal that lands in a finalizer comes here again from outside it
-    # (eltrack.interrupts). The client's event loop reports through tornado's logger what
-    # distributed's own sync() gets wrong when the signal lands before its future exists:
-    # its cancel callback raises NameError on the unassigned future (distributed 2026.11),
-    # printed with a traceback over the command's message.
-    logging.getLogger("distributed").setLevel(logging.CRITICAL)
-    logging.getLogger("tornado.application").setLevel(logging.CRITICAL)
-    _INTERRUPTED.set()
-    raise KeyboardInterrupt
-
-
 def _partial_runs_csv(out: Path, campaign: Campaign, write: bool = True) -> int:
     """Write runs.csv from the finished chunks of an unfinished campaign; the number of runs.
 
     With ``write=False`` only counted (the folder could not be written).
     """
-    from .campaign import _finished_chunks
-    from .campaign_report import write_runs_csv
-
     # Interrupted before the first chunk finished: there is nothing to tabulate yet.
-    if not (out / "campaign.json").is_file() or not _finished_chunks(out):
+    if not (out / "campaign.json").is_file() or not finished_chunks(out):
         return 0
     ds = open_campaign(out, campaign)
     if write:
         write_runs_csv(ds, out / "runs.csv")
     return int(ds.sizes["run"])
+
+
+def _fail(err_console: Console, message: str) -> int:
+    # Escaped: messages quote user input ("[index]", a path with brackets), not markup.
+    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
+    return EXIT_BAD_INPUT
 
 
 def _cannot_connect(exc: OSError) -> bool:
@@ -120,9 +97,7 @@ def run_campaign_command(
     """
 
     def fail(message: str) -> int:
-        # Escaped: messages quote user input ("[index]", a path with brackets), not markup.
-        err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
-        return EXIT_BAD_INPUT
+        return _fail(err_console, message)
 
     if workers is not None and scheduler is not None:
         return fail("--workers sizes the local cluster; with --scheduler the cluster is yours")
@@ -150,8 +125,29 @@ def run_campaign_command(
         return EXIT_INTERRUPTED
     logging.getLogger("distributed").setLevel(logging.ERROR)
     logging.getLogger("tornado.application").setLevel(logging.NOTSET)
-    _INTERRUPTED.clear()
-    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    # Ctrl-C and SIGTERM (a batch scheduler's kill, a closed terminal) take one path, at the
+    # campaign's next safe point: cancel the chunks in flight, keep the finished ones, shut
+    # the workers down (run_campaign, which asks). A second one raises at once.
+    with stop_requests((signal.SIGINT, signal.SIGTERM)):
+        return _run_command(
+            campaign, out, resuming, workers, scheduler, chunk_size, threads, console, err_console
+        )
+
+
+def _run_command(
+    campaign: Campaign,
+    out: Path,
+    resuming: bool,
+    workers: int | None,
+    scheduler: str | None,
+    chunk_size: int | None,
+    threads: int | None,
+    console: Console,
+    err_console: Console,
+) -> int:
+    def fail(message: str) -> int:
+        return _fail(err_console, message)
+
     s = campaign.spec
     console.print(
         f"[bold]{escape(s.name)}[/]: {campaign.runs} runs of {escape(s.scenario)}, "
@@ -177,9 +173,6 @@ def run_campaign_command(
 
     def update(done: int, total: int, phase: str) -> None:
         nonlocal task_id
-        # An interrupt whose KeyboardInterrupt some library caught stops the command here.
-        if _INTERRUPTED.is_set():
-            raise KeyboardInterrupt
         if task_id is None:
             task_id = progress.add_task(phase, total=total, completed=done)
         else:
@@ -213,17 +206,18 @@ def run_campaign_command(
         )
         return EXIT_INCOMPLETE
     except KeyboardInterrupt:
-        done = _partial_runs_csv(out, campaign)
-        where = f" ({escape(str(out))}/runs.csv)" if done else ""
+        try:
+            done = _partial_runs_csv(out, campaign)
+            where = f" ({escape(str(out))}/runs.csv)" if done else ""
+        except KeyboardInterrupt:
+            # Pressed again while the table of the runs done was written: counted only.
+            done, where = _partial_runs_csv(out, campaign, write=False), ""
         err_console.print(
             f"[bold yellow]interrupted[/]: {done} of {campaign.runs} runs done{where}; "
             "run the same command again to resume",
             highlight=False,
         )
         return EXIT_INTERRUPTED
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     total = time.perf_counter() - start
     ds = result.dataset
     # No run at all when every chunk failed: no table, the failures below say why.
@@ -258,8 +252,6 @@ def run_campaign_command(
 
 
 def _summary_table(ds: Any, title: str) -> Table:
-    from .campaign_report import summary_rows
-
     table = Table(title=title, header_style="bold")
     for col in ("metric", "median", "5 %", "95 %", "worst", "run"):
         table.add_column(col, justify="left" if col == "metric" else "right")

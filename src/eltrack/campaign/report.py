@@ -12,26 +12,31 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import xarray as xr
 
-from .atomic import atomic_path
-from .controllers.base import OK
-from .plots import PAPER_FIGURES, remove_figure, save_figure, subplots
+from ..atomic import atomic_path
+from ..controllers.base import OK
+from ..plots import PAPER_FIGURES, remove_figure, save_figure, subplots, thin
+from ..report import write_run
+from .session import CampaignRun
+from .spec import Campaign
+from .task import replay_run, write_replay_figure
+from .waiting import result_of
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
-
-    from .campaign import Campaign, CampaignRun
 
 __all__ = [
     "metric_columns",
     "plot_metric_distributions",
     "plot_sensitivity",
     "summary_rows",
+    "warm_up_figures",
     "worst_run",
     "write_report",
     "write_runs_csv",
@@ -331,6 +336,7 @@ def write_report(
     session: CampaignRun | None = None,
     client: Any = None,
     shared_folder: bool = False,
+    check: Callable[[], None] | None = None,
 ) -> list[str]:
     """Write runs.csv, the summaries, the figures, and the worst run replayed in full.
 
@@ -343,11 +349,14 @@ def write_report(
     what it wrote, by name in ``folder`` (``"figures"`` for the distribution and sensitivity
     figures, which need a run that finished; ``"worst_run/"`` when a run could be replayed).
     If a replay task fails, its error is raised here and ``worst_run/`` may hold only the other
-    tasks' files; running the command again rewrites them.
+    tasks' files; running the command again rewrites them. ``check()``, called between the
+    files, raises to stop (a Ctrl-C, see :func:`eltrack.campaign.run_campaign`): each file is
+    whole, and running the command again writes the report anew.
     """
-    from .campaign import replay_run, write_replay_figure
-    from .plots import thin
-    from .report import write_run
+    if check is None:
+
+        def check() -> None:
+            pass
 
     folder = Path(folder)
     worst = worst_run(ds, campaign.spec.output.worst_metric)
@@ -372,11 +381,14 @@ def write_report(
                 for name in PAPER_FIGURES
             ]
     write_runs_csv(ds, folder / "runs.csv")
+    check()
     write_summary(ds, folder, campaign, session, worst)
     written = ["runs.csv", "summary.md", "summary.csv"]
     if has_figures(ds):
+        check()
         fig, _ = plot_metric_distributions(ds)
         save_figure(fig, folder, "metrics")
+        check()
         fig, _ = plot_sensitivity(ds, campaign.spec.output.worst_metric)
         save_figure(fig, folder, "sensitivity")
         written.append("figures")
@@ -389,8 +401,9 @@ def write_report(
     if data is not None:
         # Every task is awaited (the data task's result is the run's metrics).
         for fut in [*figures, data]:
-            fut.result()
+            result_of(fut, check)
     else:
-        replay = future.result() if future is not None else replay_run(scenario, worst)
+        check()
+        replay = result_of(future, check) if future is not None else replay_run(scenario, worst)
         write_run(replay, folder / "worst_run")
     return [*written, "worst_run/"]
