@@ -24,6 +24,7 @@ from eltrack.campaign import (
 from eltrack.campaign.report import write_runs_csv
 from eltrack.cli import app
 from eltrack.controllers.base import OK
+from eltrack.interrupts import Interrupted
 
 
 @pytest.fixture(scope="module")
@@ -51,14 +52,13 @@ def _wait_for_more_chunks(proc: subprocess.Popen, out: Path, than: int) -> None:
         time.sleep(0.005)
 
 
-def test_a_ctrl_c_lost_in_a_finalizer_still_stops_run_campaign(tmp_path, client):
-    # The interrupt lands in a finalizer (as in distributed's Future.__del__) while the
-    # campaign waits for chunks: run_campaign must still end in a KeyboardInterrupt.
+def test_a_ctrl_c_in_a_finalizer_stops_the_campaign_at_the_next_chunk(tmp_path, client):
+    # The signal lands in a finalizer (as in distributed's Future.__del__, in this thread)
+    # as the first chunk arrives: noted there, acted on at the next safe point. The chunks
+    # done are kept, the folder is unlocked, and the next call resumes from them.
     class Finalized:
         def __del__(self) -> None:
-            os.kill(os.getpid(), signal.SIGINT)
-            for _ in range(1000):
-                pass
+            signal.raise_signal(signal.SIGINT)
 
     phases = []
 
@@ -68,13 +68,83 @@ def test_a_ctrl_c_lost_in_a_finalizer_still_stops_run_campaign(tmp_path, client)
             Finalized()
 
     campaign = load_campaign(write_spec(tmp_path, runs=12, horizon=2.0))
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        with pytest.raises(KeyboardInterrupt):
-            run_campaign(campaign, None, client=client, chunk_size=1, progress=progress)
-    finally:
-        signal.signal(signal.SIGINT, previous)
-    assert phases.count("simulating") < 12
+    out = tmp_path / "out"
+    with pytest.raises(Interrupted) as stop:
+        run_campaign(campaign, out, client=client, chunk_size=1, progress=progress)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # Stopped before the next chunk was taken in: the one that came with the signal is kept.
+    assert phases.count("simulating") == 1
+    kept = stop.value.result
+    assert str(stop.value) == "after 1 of 12 runs" and kept.sizes["run"] == 1
+    assert chunk_files(out) == [f"runs-{kept['run'].values[0]:07d}-{kept['run'].values[0]:07d}.npz"]
+    assert not (out / ".lock").exists()
+    again = run_campaign(campaign, out, client=client, chunk_size=1, report=False)
+    assert again.runs_skipped == 1 and again.runs_done_now == 11
+    assert not (out / ".lock").exists()
+
+
+def test_a_ctrl_c_while_the_local_cluster_starts_closes_it_and_leaves_nothing(
+    tmp_path, monkeypatch
+):
+    # Noted during the start (a Ctrl-C there used to leave a half-started cluster no one
+    # could close): acted on once the cluster exists, which is then closed.
+    from eltrack.campaign import run as run_module
+
+    made = []
+
+    class Cluster:
+        def __init__(self, **kwargs) -> None:
+            signal.raise_signal(signal.SIGINT)
+            self.closed = False
+            made.append(self)
+
+        def close(self, timeout: float) -> None:
+            self.closed = True
+
+    class Client:
+        def __init__(self, cluster: Cluster) -> None:
+            self.closed = False
+            made.append(self)
+
+        def close(self, timeout: float) -> None:
+            self.closed = True
+
+    monkeypatch.setattr(run_module, "start_forkserver", lambda: False)
+    monkeypatch.setattr(run_module, "LocalCluster", Cluster)
+    monkeypatch.setattr(run_module, "Client", Client)
+    campaign = load_campaign(write_spec(tmp_path, runs=4))
+    with pytest.raises(Interrupted, match="after 0 of 4 runs"):
+        run_campaign(campaign, tmp_path / "out", workers=1, report=False)
+    assert [type(x).__name__ for x in made] == ["Cluster", "Client"]
+    assert all(x.closed for x in made)
+    # It never started: the folder it made is gone, lock file and all.
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_command_reports_an_interrupted_campaign_and_sigterm_is_one(tmp_path, monkeypatch):
+    from eltrack.campaign import cli as campaign_cli
+    from eltrack.campaign.store import write_manifest
+
+    out = tmp_path / "out"
+    during = []
+
+    def stopped(campaign, folder, **kwargs):
+        during.append(signal.getsignal(signal.SIGTERM))
+        folder.mkdir()
+        write_manifest(folder, campaign, {})
+        raise Interrupted(None, "after 0 of 6 runs")
+
+    monkeypatch.setattr(campaign_cli, "run_campaign", stopped)
+    spec = write_spec(tmp_path, runs=6)
+    result = CliRunner().invoke(app, ["campaign", str(spec), "--out", str(out)])
+    assert result.exit_code == 130, result.output
+    text = " ".join(result.output.split())
+    assert "interrupted: 0 of 6 runs done; run the same command again to resume" in text
+    assert not (out / "runs.csv").exists()
+    # SIGTERM (a batch system's stop, a closed terminal) is a request to stop too while the
+    # campaign runs, and its default action is back afterwards.
+    assert during[0] is not signal.SIG_DFL
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
 
 
 def test_resume_after_interrupts_loses_and_repeats_nothing(tmp_path, client):

@@ -198,8 +198,10 @@ def test_a_second_command_on_a_folder_in_use_stops_at_once(tmp_path, client):
     with pytest.raises(CampaignError, match="scheduler nohost"):
         run_campaign(campaign, tmp_path / "never", scheduler="nohost")
     assert not (tmp_path / "never").exists()
-    # Once the first command is done, the folder is free.
+    # Once the first command is done, the folder is free, and a finished campaign leaves no
+    # lock file behind.
     assert run_campaign(campaign, out, client=client).runs_done_now == 4
+    assert not (out / ".lock").exists()
 
 
 def test_a_damaged_chunk_file_is_named(tmp_path, client):
@@ -210,6 +212,8 @@ def test_a_damaged_chunk_file_is_named(tmp_path, client):
     damaged.write_bytes(damaged.read_bytes()[:2000])
     with pytest.raises(CampaignError, match=f"{re.escape(str(damaged))}: unreadable chunk file"):
         run_campaign(load_campaign(write_spec(tmp_path, runs=12)), out, client=client, report=False)
+    # Nor does a failed one.
+    assert not (out / ".lock").exists()
     damaged.write_bytes(b"")
     result = CliRunner().invoke(app, ["campaign", str(write_spec(tmp_path)), "--out", str(out)])
     assert result.exit_code == 2 and "unreadable chunk file" in result.output, result.output

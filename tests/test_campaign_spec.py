@@ -536,3 +536,45 @@ def test_a_campaign_whose_every_chunk_failed_says_why(tmp_path, monkeypatch):
     assert result.exit_code == 1, text
     assert "chunk failed: runs 0-11: ScenarioError: plant.module: file not found" in text
     assert "0 runs in" in text and "Traceback" not in text and "median" not in text
+
+
+def test_the_lock_file_goes_with_the_lock_and_a_removed_one_locks_nothing(tmp_path, monkeypatch):
+    # A second command that opened the lock file just before the first removed it gets a
+    # lock on the removed file; a third makes the file anew and locks it. The second must see
+    # that its file is gone and try the new one, held by the third: it stops.
+    import fcntl
+
+    from eltrack.campaign.store import LOCK_FILE, folder_lock
+
+    out = tmp_path / "out"
+    out.mkdir()
+    first = folder_lock(out)
+    first.__enter__()
+    assert (out / LOCK_FILE).read_text() == f"pid {os.getpid()} on {socket.gethostname()}"
+    third = folder_lock(out)
+    flock = fcntl.flock
+    events = []
+
+    def first_ends_and_third_starts(handle, operation):
+        if not events:
+            events.append("first ends")
+            first.__exit__(None, None, None)
+            assert not (out / LOCK_FILE).exists()
+            events.append("third starts")
+            third.__enter__()
+        flock(handle, operation)
+
+    monkeypatch.setattr(fcntl, "flock", first_ends_and_third_starts)
+    with (
+        pytest.raises(CampaignError, match="another campaign command .* is running"),
+        folder_lock(out),
+    ):
+        events.append("second holds it")
+    monkeypatch.setattr(fcntl, "flock", flock)
+    assert events == ["first ends", "third starts"]
+    third.__exit__(None, None, None)
+    assert list(out.iterdir()) == []
+    # Free again: the next one gets it, and leaves nothing behind either.
+    with folder_lock(out):
+        assert (out / LOCK_FILE).is_file()
+    assert list(out.iterdir()) == []

@@ -81,6 +81,7 @@ def test_reproduce_writes_every_file(tmp_path):
     assert ds.loop_gain.attrs["units"] == "1" and "units" not in ds.C2_hat.attrs
     assert all(isinstance(ds[v].attrs.get("units", ""), str) for v in ds.variables)
     assert not list(out.glob(".*tmp")), "temporary files left behind"
+    assert not (out / "INCOMPLETE").exists()
     assert "rms_z1" in result.output
 
 
@@ -354,6 +355,7 @@ def test_ctrl_c_during_a_run_writes_what_it_did_and_exits_130(tmp_path):
     assert ds.time.values[-1] == ds.attrs["stop_time"] == pytest.approx(stop, abs=1e-6)
     assert ds.attrs["status"] == metrics["status"]
     assert all((out / f"{name}.png").exists() for name in FIGURES)
+    assert not (out / "INCOMPLETE").exists()
 
 
 def test_ctrl_c_during_compare_and_sweep_writes_the_runs_done(tmp_path):
@@ -370,3 +372,114 @@ def test_ctrl_c_during_compare_and_sweep_writes_the_runs_done(tmp_path):
     points = json.loads((tmp_path / "s/out/sweep.json").read_text())["points"]
     assert [p["value"] for p in points] == [0.05]
     _stop_time(points[0]["status"])
+
+
+# --- Ctrl-C while a run's folder is written, or while its kernel compiles ------------------
+
+SHORT = ["--set", "simulation.horizon=1", "--set", "simulation.record_every=10"]
+
+
+def _ctrl_c_after_the_first_figure(monkeypatch):
+    """Press Ctrl-C once the first figure is drawn (between two files of the write)."""
+    import signal
+
+    from eltrack import report
+
+    draw = report.save_paper_figures
+    drawn = []
+
+    def draw_then_press(ds, folder, names=None):
+        paths = draw(ds, folder, names)
+        drawn.append(names)
+        if len(drawn) == 1:
+            signal.raise_signal(signal.SIGINT)
+        return paths
+
+    monkeypatch.setattr(report, "save_paper_figures", draw_then_press)
+    return drawn
+
+
+def test_an_interrupted_write_is_marked_incomplete_and_a_rerun_replaces_it(tmp_path, monkeypatch):
+    from eltrack import load_scenario, run_scenario
+    from eltrack.interrupts import Interrupted
+    from eltrack.report import INCOMPLETE, write_run_folder
+
+    ds = run_scenario(
+        load_scenario("paper_usv", {"simulation.horizon": 1.0, "simulation.record_every": 10})
+    )
+    out = tmp_path / "run"
+    metrics, figures = write_run_folder(ds, out)
+    complete = {p.name for p in out.iterdir()}
+    assert complete == {"results.nc", "metrics.json"} | {
+        f"{name}.{ext}" for name in FIGURES for ext in ("png", "svg")
+    }
+    assert sorted(figures) == sorted(
+        out / name for name in complete if name.endswith((".png", ".svg"))
+    )
+    assert json.loads((out / "metrics.json").read_text()) == json.loads(json.dumps(metrics))
+
+    drawn = _ctrl_c_after_the_first_figure(monkeypatch)
+    with pytest.raises(Interrupted) as stop:
+        write_run_folder(ds, out)
+    # Stopped before the second figure: the earlier run's metrics.json, which would say
+    # "ok" beside this write's files, is gone, and the mark says what happened.
+    assert drawn == [("fig1_trajectory",)]
+    assert [p.name for p in stop.value.result] == [
+        "results.nc",
+        "fig1_trajectory.png",
+        "fig1_trajectory.svg",
+    ]
+    assert not (out / "metrics.json").exists()
+    assert "Run the same command again" in (out / INCOMPLETE).read_text()
+    assert load_dataset(out / "results.nc").attrs["status"] == "ok"
+
+    monkeypatch.undo()
+    write_run_folder(ds, out)
+    assert {p.name for p in out.iterdir()} == complete
+
+
+def test_ctrl_c_while_run_writes_its_folder_says_it_is_incomplete(tmp_path, monkeypatch):
+    from eltrack import report
+
+    out = tmp_path / "run"
+    _ctrl_c_after_the_first_figure(monkeypatch)
+    result = runner.invoke(app, ["run", "paper_usv", "--out", str(out), *SHORT])
+    text = " ".join(_text(result).split())
+    assert result.exit_code == 130, text
+    assert f"interrupted while writing {out} before its next file: the folder is incomplete" in text
+    assert f"({out / 'INCOMPLETE'} says so, and it has no metrics.json)" in text
+    assert "run the same command again to replace it" in text
+    assert (out / "INCOMPLETE").exists() and not (out / "metrics.json").exists()
+
+    # A second Ctrl-C, raised in the middle of a file: the same, the file absent.
+    def pressed_twice(ds, path):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(report, "save_dataset", pressed_twice)
+    result = runner.invoke(app, ["run", "paper_usv", "--out", str(out), *SHORT])
+    assert result.exit_code == 130
+    assert f"interrupted while writing {out}: the folder is incomplete" in " ".join(
+        _text(result).split()
+    )
+    monkeypatch.undo()
+    result = runner.invoke(app, ["run", "paper_usv", "--out", str(out), *SHORT])
+    assert result.exit_code == 0, _text(result)
+    assert not (out / "INCOMPLETE").exists()
+    assert json.loads((out / "metrics.json").read_text())["status"] == "ok"
+
+
+def test_ctrl_c_during_the_compilation_says_nothing_was_simulated(tmp_path, monkeypatch):
+    from eltrack.sim import simulate
+
+    def compiling(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(simulate, "compile_driver", compiling)
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["run", "paper_usv", "--out", str(out), *SHORT])
+    assert result.exit_code == 130
+    assert (
+        "interrupted while the closed loop was being compiled: nothing was simulated or written"
+        in " ".join(_text(result).split())
+    )
+    assert not out.exists()
