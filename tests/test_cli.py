@@ -154,7 +154,8 @@ def test_stopped_run_keeps_its_files_and_exits_1(tmp_path):
 
 
 def test_a_write_that_fails_ends_with_one_line_and_exit_1(tmp_path, monkeypatch):
-    # A full disk, at the figures: the data files are whole, the command says what failed.
+    # A full disk, at the figures: the data file is whole, the folder marked incomplete (no
+    # metrics.json saying "ok" beside figures that are not there), the command says so.
     import errno
 
     import eltrack.plots
@@ -167,8 +168,11 @@ def test_a_write_that_fails_ends_with_one_line_and_exit_1(tmp_path, monkeypatch)
     result = runner.invoke(app, ["run", "paper_usv", "--out", str(out),
                                  "--set", "simulation.horizon=0.5"])  # fmt: skip
     assert result.exit_code == 1, _text(result)
-    assert "No space left on device" in _text(result) and "Traceback" not in _text(result)
-    assert json.loads((out / "metrics.json").read_text())["status"] == "ok"
+    text = " ".join(_text(result).split())
+    assert "No space left on device" in text and "Traceback" not in text
+    assert f"{out / 'INCOMPLETE'} marks the folder incomplete" in text
+    assert load_dataset(out / "results.nc").attrs["status"] == "ok"
+    assert (out / "INCOMPLETE").is_file() and not (out / "metrics.json").exists()
 
 
 BAD = [

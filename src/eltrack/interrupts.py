@@ -87,8 +87,11 @@ def stop_requests(
     """During the block, a first Ctrl-C (or another of ``signals``) is noted, not raised.
 
     Yields a function that tells whether one came, which the block asks at its safe points;
-    it keeps its answer after the block. A second signal raises KeyboardInterrupt at once.
-    The handlers the block replaced are put back when it ends. Only in the main thread
+    it keeps its answer after the block. A second signal goes to the handler the block
+    replaced, at once: Python's own SIGINT handler raises KeyboardInterrupt, and so does the
+    block for a signal whose action was the default (SIGTERM's would end the process before
+    what is open is closed). Blocks nest: an inner one shares the outer one's requests. The
+    handlers the block replaced are put back when it ends. Only in the main thread
     (Python runs handlers there only), and only over a handler Python installed (SIGINT's),
     one of the program's own, or the default action of another signal (SIGTERM's); a signal
     that is ignored (``SIG_IGN``), or SIGINT with its default action, is left as it is.

@@ -3,9 +3,9 @@
 Without it, each worker process of :func:`eltrack.campaign.run_campaign`'s local cluster is
 a fresh interpreter that imports numba, xarray, Dask and eltrack before it runs anything: a
 second of CPU apiece. multiprocessing's fork server imports them once, and each worker is a
-fork of it. This module imports only the standard library, so that the ``eltrack campaign``
-command can start the server before its own imports and the two run side by side
-(docs/performance.md).
+fork of it. This module imports only the standard library (and its package, whose names load
+on first use), so that the ``eltrack campaign`` command can start the server before its own
+imports and the two run side by side (docs/performance.md).
 """
 
 from __future__ import annotations
