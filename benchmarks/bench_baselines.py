@@ -14,9 +14,9 @@ import json
 import time
 
 from eltrack import load_scenario
-from eltrack.compare import comparison_scenario, matched_baselines, parse_controller_names
 from eltrack.sim.closed_loop import build_closed_loop
 from eltrack.sim.simulate import run_loop
+from eltrack.studies.compare import comparison_scenario, matched_baselines, parse_controller_names
 
 
 def main() -> None:

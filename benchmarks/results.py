@@ -17,9 +17,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from eltrack.compare import compare
 from eltrack.scenario import ScenarioError, builtin_scenarios, load_scenario
-from eltrack.sweep import sweep
+from eltrack.studies.compare import compare
+from eltrack.studies.sweep import sweep
 from eltrack.tables import write_text
 
 ROOT = Path(__file__).resolve().parents[1]

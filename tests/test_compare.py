@@ -12,17 +12,17 @@ import pytest
 from typer.testing import CliRunner
 
 from eltrack.cli import app
-from eltrack.compare import (
+from eltrack.metrics import METRIC_NAMES
+from eltrack.nn.rbf import RBFNetwork
+from eltrack.scenario import ScenarioError, load_scenario
+from eltrack.studies.compare import (
     CONTROLLERS,
     compare,
     comparison_scenario,
     comparison_scenarios,
     parse_controller_names,
 )
-from eltrack.metrics import METRIC_NAMES
-from eltrack.nn.rbf import RBFNetwork
-from eltrack.scenario import ScenarioError, load_scenario
-from eltrack.sweep import THEOREM_COLUMNS, parse_values, sweep
+from eltrack.studies.sweep import THEOREM_COLUMNS, parse_values, sweep
 
 runner = CliRunner()
 SHORT = {"simulation.horizon": 2.0, "simulation.record_every": 1}
@@ -170,7 +170,7 @@ def test_a_prepared_comparison_is_not_prepared_again(monkeypatch):
     def unprepared(*args, **kwargs):
         raise AssertionError("prepared again")
 
-    monkeypatch.setattr("eltrack.compare.comparison_scenarios", unprepared)
+    monkeypatch.setattr("eltrack.studies.compare.comparison_scenarios", unprepared)
     again = compare(sc, names, prepared=prepared)
     assert [r.name for r in again.runs] == names
     assert again.rows() == direct.rows()
@@ -202,7 +202,7 @@ def test_a_model_that_fails_along_the_reference_makes_the_sliding_modes_rows(
         {"plant.module": str(module), "plant.gravity": "rail", "simulation.horizon": 1.0,
          "reference.amplitude": [0.5, 0.3]},
     )  # fmt: skip
-    from eltrack.compare import comparison_scenarios
+    from eltrack.studies.compare import comparison_scenarios
 
     _, _, built = comparison_scenarios(sc, ["pid", "sliding_mode_sat", "sliding_mode_sign"])
     for name in ("sliding_mode_sat", "sliding_mode_sign"):
@@ -386,9 +386,9 @@ def test_cli_sweep(tmp_path):
 
 
 def test_unstated_baseline_gains_follow_the_rule_for_the_scenarios_own_gains(tmp_path):
-    from eltrack.compare import matched_baselines
     from eltrack.controllers.gain_rules import input_scale, matched_pid_gains
     from eltrack.controllers.sliding_mode import switching_gain_rule
+    from eltrack.studies.compare import matched_baselines
 
     paper = load_scenario("paper_usv").to_toml()
     text = paper.split("[baselines")[0]  # the paper's scenario without its baseline tables
@@ -445,7 +445,7 @@ def test_sweep_keeps_list_values_whole_and_names_its_steps(tmp_path):
 
 
 def test_a_chattering_law_is_told_from_the_others_by_its_total_variation():
-    from eltrack.compare import _chattering
+    from eltrack.studies.compare import _chattering
 
     # The paper run's figures: the laws' forces vary at 0.3-0.4 N/s, the sign switching's at
     # thousands.

@@ -352,9 +352,9 @@ def test_a_second_ctrl_c_during_a_run_stops_it_at_once():
 
 
 def test_ctrl_c_during_a_comparison_keeps_the_controllers_run():
-    from eltrack.compare import compare
     from eltrack.controllers.base import INTERRUPTED
     from eltrack.interrupts import Interrupted
+    from eltrack.studies.compare import compare
 
     def during_pid(name: str, fraction: float) -> None:
         if name == "pid" and 0.5 <= fraction < 0.52:
@@ -371,7 +371,7 @@ def test_ctrl_c_during_a_comparison_keeps_the_controllers_run():
 
 def test_ctrl_c_during_a_sweep_keeps_the_values_run(tmp_path):
     from eltrack.interrupts import Interrupted
-    from eltrack.sweep import sweep
+    from eltrack.studies.sweep import sweep
 
     def at_the_second(value: float, fraction: float) -> None:
         if value == 0.2 and 0.25 <= fraction < 0.27:

@@ -24,7 +24,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "Campaign": (".campaign", "Campaign"),
     "CampaignError": (".campaign", "CampaignError"),
     "CampaignRun": (".campaign", "CampaignRun"),
-    "Comparison": (".compare", "Comparison"),
+    "Comparison": (".studies.comparison", "Comparison"),
     "Controller": (".controllers.base", "Controller"),
     "ControllerStepper": (".realtime", "ControllerStepper"),
     "ControllerStoppedError": (".realtime", "ControllerStoppedError"),
@@ -35,7 +35,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "Scenario": (".scenario", "Scenario"),
     "ScenarioError": (".scenario", "ScenarioError"),
     "SimulationInterrupted": (".sim.simulate", "SimulationInterrupted"),
-    "Sweep": (".sweep", "Sweep"),
+    "Sweep": (".studies.sweep", "Sweep"),
     "arm2_plant": (".plants.arm2", "arm2_plant"),
     "circle_reference": (".references", "circle_reference"),
     "compute_metrics": (".metrics", "compute_metrics"),
@@ -50,9 +50,9 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "pid_controller": (".controllers.pid", "pid_controller"),
     "ranb_controller": (".controllers.ranb", "ranb_controller"),
     "run_campaign": (".campaign", "run_campaign"),
-    "run_comparison": (".compare", "compare"),
+    "run_comparison": (".studies.compare", "compare"),
     "run_scenario": (".experiment", "run_scenario"),
-    "run_sweep": (".sweep", "sweep"),
+    "run_sweep": (".studies.sweep", "sweep"),
     "save_dataset": (".result", "save_dataset"),
     "save_paper_figures": (".plots", "save_paper_figures"),
     "simulate": (".sim.simulate", "simulate"),
@@ -137,8 +137,6 @@ if TYPE_CHECKING:
     from .campaign import load_campaign as load_campaign
     from .campaign import open_campaign as open_campaign
     from .campaign import run_campaign as run_campaign
-    from .compare import Comparison as Comparison
-    from .compare import compare as run_comparison
     from .controllers.base import Controller as Controller
     from .controllers.computed_torque import (
         computed_torque_controller as computed_torque_controller,
@@ -171,5 +169,7 @@ if TYPE_CHECKING:
     from .sim.batch import simulate_batch as simulate_batch
     from .sim.simulate import SimulationInterrupted as SimulationInterrupted
     from .sim.simulate import simulate as simulate
-    from .sweep import Sweep as Sweep
-    from .sweep import sweep as run_sweep
+    from .studies.compare import compare as run_comparison
+    from .studies.comparison import Comparison as Comparison
+    from .studies.sweep import Sweep as Sweep
+    from .studies.sweep import sweep as run_sweep

@@ -356,9 +356,9 @@ def compare(
     set_: SetOption = None,
 ) -> None:
     """Run every controller on one scenario; write comparison.csv/.md and overlay figures."""
-    from .compare import compare as run_comparison
-    from .compare import comparison_scenarios, parse_controller_names
     from .scenario import ScenarioError, load_scenario, parse_overrides
+    from .studies.compare import compare as run_comparison
+    from .studies.compare import comparison_scenarios, parse_controller_names
 
     _imported()
 
@@ -401,8 +401,8 @@ def sweep(
 ) -> None:
     """Run a scenario along one parameter; write sweep.csv/.md and a figure (with eq. 27)."""
     from .scenario import ScenarioError, load_scenario, parse_overrides
-    from .sweep import parse_values
-    from .sweep import sweep as run_sweep
+    from .studies.sweep import parse_values
+    from .studies.sweep import sweep as run_sweep
 
     _imported()
 

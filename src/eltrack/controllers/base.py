@@ -30,6 +30,7 @@ from numba import njit
 
 from .._jit import bridge
 from ..plants.base import vector
+from .layout import Layout
 
 __all__ = [
     "Controller",
@@ -162,13 +163,8 @@ class Controller:
 
     def unpack_state(self, states: np.ndarray) -> dict[str, np.ndarray]:
         """Split rows of controller states into named blocks, shaped ``(rows, *shape)``."""
-        blocks = {}
-        offset = 0
-        for blk in self.state_blocks:
-            size = int(np.prod(blk.shape))
-            blocks[blk.name] = states[:, offset : offset + size].reshape(-1, *blk.shape)
-            offset += size
-        return blocks
+        layout = Layout([(blk.name, blk.shape) for blk in self.state_blocks])
+        return layout.unpack(np.asarray(states).reshape(-1, self.state_size))
 
     def evaluate(
         self,

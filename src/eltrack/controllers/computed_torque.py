@@ -18,21 +18,28 @@ No controller state. ``out``: z1 = e, z2 = ė, every monitor NaN.
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numba import njit
+from pydantic import field_validator
 
 from .._jit.specialize import UNBOUND, cacheable, specialize
 from ..plants.base import ModelUnavailableError, Plant
 from .base import MONITORS, OK, Controller, gain_matrix
-from .gain_rules import matched_pd_gains
+from .gain_rules import PAPER_PD, matched_pd_gains
+from .registry import ControllerConfig, ControllerKind, Gain, positive_gain
 
-__all__ = ["computed_torque_controller", "computed_torque_kernel"]
+__all__ = [
+    "KIND",
+    "ComputedTorqueControllerConfig",
+    "computed_torque_controller",
+    "computed_torque_kernel",
+]
 
 _N, _MODEL = range(2)
 _HEADER = 2
-_DEFAULTS = matched_pd_gains(6.0, 27.0)
+_DEFAULTS = PAPER_PD
 _N_MON = len(MONITORS)
 
 
@@ -114,8 +121,8 @@ def computed_torque_controller(
         The plant to control; its ``nominal`` view is the model unless ``model`` is given.
     Kp, Kd : float or array
         Positive definite gains of ``ë + Kd ė + Kp e = 0``. Defaults: the paper's nominal
-        polynomial (:func:`~eltrack.controllers.gain_rules.matched_pd_gains` with K1 = 6,
-        K2 = 27: Kp = 163, Kd = 33).
+        polynomial (:func:`~eltrack.controllers.gain_rules.matched_pd_gains` at the law's
+        default K1 = 6, K2 = 27: Kp = 163, Kd = 33).
     model : Plant, optional
         The plant whose EL view the law uses (default ``plant.nominal``); pass the true
         plant to give the law the exact model.
@@ -155,3 +162,27 @@ def computed_torque_controller(
         # The parameters hold the model's: a Python model stays registered with its plant.
         keep=(model,),
     )
+
+
+class ComputedTorqueControllerConfig(ControllerConfig):
+    """Computed torque with the plant's nominal EL model (controllers/computed_torque.py)."""
+
+    kind: Literal["computed_torque"] = "computed_torque"
+    Kp: Gain = PAPER_PD["Kp"]
+    Kd: Gain = PAPER_PD["Kd"]
+
+    _check_gains = field_validator("Kp", "Kd")(positive_gain)
+
+    def build(self, plant: Plant) -> Controller:
+        """The controller this section describes, for ``plant`` (its nominal model)."""
+        return computed_torque_controller(
+            plant, Kp=np.asarray(self.Kp, float), Kd=np.asarray(self.Kd, float)
+        )
+
+
+KIND = ControllerKind(
+    ComputedTorqueControllerConfig,
+    "computed torque, nominal model",
+    gain_rule=matched_pd_gains,
+)
+"""The ``computed_torque`` kind (registered by :mod:`eltrack.controllers`)."""

@@ -21,13 +21,24 @@ from (notes §5), so no baseline knows more about the plant than the law it is c
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Literal
+
 import numpy as np
 
-from .base import gain_matrix, positive_number
+from .base import gain_matrix, input_scale_matrix, positive_number
+from .ranb_params import LAW_DEFAULTS
+
+if TYPE_CHECKING:
+    from ..plants.base import Plant
 
 __all__ = [
+    "InputScale",
+    "PAPER_PD",
+    "PAPER_PID",
+    "PAPER_SLIDING",
     "backstepping_polynomial",
     "input_scale",
+    "input_scale_for",
     "matched_pd_gains",
     "matched_pid_gains",
     "matched_sliding_gains",
@@ -108,3 +119,23 @@ def input_scale(value: str | float | np.ndarray, nominal_inverse_inertia: np.nda
             raise ValueError(f"{label}: the plant's nominal inverse inertia is not {n}x{n}")
         return np.linalg.inv(C2)
     return gain_matrix(value, n, label, spd=False)
+
+
+InputScale = Literal["nominal"] | float | list[float] | list[list[float]]
+"""A baseline table's ``input_scale``: see :func:`input_scale`."""
+
+
+def input_scale_for(value: str | float | list, plant: Plant) -> np.ndarray:
+    """A baseline table's ``input_scale`` as its B for ``plant``: :func:`input_scale`, with
+    the checks of :func:`~eltrack.controllers.base.input_scale_matrix` under the table's key
+    (the builders' argument is named B)."""
+    n = plant.n
+    return input_scale_matrix(
+        input_scale(value, plant.nominal_inverse_inertia, n), n, "input_scale"
+    )
+
+
+# The baselines' default gains: the rule at the paper's K1, K2 (the law's defaults).
+PAPER_PID = matched_pid_gains(LAW_DEFAULTS.K1, LAW_DEFAULTS.K2)
+PAPER_PD = matched_pd_gains(LAW_DEFAULTS.K1, LAW_DEFAULTS.K2)
+PAPER_SLIDING = matched_sliding_gains(LAW_DEFAULTS.K1, LAW_DEFAULTS.K2)

@@ -13,18 +13,25 @@ the reference, not the paper's eq. 14), every monitor NaN: PID has no estimate t
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Literal
+
 import numpy as np
 from numba import njit
+from pydantic import field_validator
 
 from .._jit.linalg import matvec_at
 from .base import MONITORS, OK, Controller, StateBlock, gain_matrix, input_scale_matrix
-from .gain_rules import matched_pid_gains
+from .gain_rules import PAPER_PID, InputScale, input_scale_for, matched_pid_gains
+from .registry import ControllerConfig, ControllerKind, Gain, positive_gain
 
-__all__ = ["pid_controller", "pid_kernel"]
+if TYPE_CHECKING:
+    from ..plants.base import Plant
+
+__all__ = ["KIND", "PidControllerConfig", "pid_controller", "pid_kernel"]
 
 _N, _FF = range(2)
 _HEADER = 2
-_DEFAULTS = matched_pid_gains(6.0, 27.0)
+_DEFAULTS = PAPER_PID
 
 
 @njit(cache=True, inline="always")
@@ -85,7 +92,7 @@ def pid_controller(
         Gains (scalar times I, diagonal, or symmetric positive definite matrix), in
         accelerations per unit error. The defaults place the nominal poles at the paper's
         polynomial times ``(s + K1)`` (:func:`~eltrack.controllers.gain_rules.matched_pid_gains`
-        with K1 = 6, K2 = 27: Kp = 361, Ki = 978, Kd = 39).
+        at the law's default K1 = 6, K2 = 27: Kp = 361, Ki = 978, Kd = 39).
     B : float or array
         Input scale turning the acceleration command into a force
         (see :func:`~eltrack.controllers.gain_rules.input_scale`).
@@ -134,3 +141,35 @@ def pid_controller(
             "feedforward": bool(feedforward),
         },
     )
+
+
+class PidControllerConfig(ControllerConfig):
+    """PID on the generalized coordinates, optional feed-forward of p_d'' (controllers/pid.py)."""
+
+    kind: Literal["pid"] = "pid"
+    Kp: Gain = PAPER_PID["Kp"]
+    Ki: Gain = PAPER_PID["Ki"]
+    Kd: Gain = PAPER_PID["Kd"]
+    feedforward: bool = True
+    input_scale: InputScale = "nominal"
+
+    _check_gains = field_validator("Kp", "Ki", "Kd")(positive_gain)
+
+    def build(self, plant: Plant) -> Controller:
+        """The controller this section describes, for ``plant``."""
+        return pid_controller(
+            plant.n,
+            Kp=np.asarray(self.Kp, float),
+            Ki=np.asarray(self.Ki, float),
+            Kd=np.asarray(self.Kd, float),
+            B=input_scale_for(self.input_scale, plant),
+            feedforward=self.feedforward,
+        )
+
+
+KIND = ControllerKind(
+    PidControllerConfig,
+    "PID with acceleration feed-forward",
+    gain_rule=matched_pid_gains,
+)
+"""The ``pid`` kind (registered by :mod:`eltrack.controllers`)."""

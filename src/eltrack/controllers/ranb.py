@@ -29,12 +29,10 @@ from .base import (
     number,
     positive_number,
 )
+from .ranb_params import LAW_DEFAULTS, params_layout, state_layout, work_layout
 
 __all__ = ["loop_root", "ranb_controller", "ranb_kernel", "ranb_monitor", "solve_loop"]
 
-# Header of the parameter vector.
-_N, _Q, _SIGMA, _GTAU, _GD, _USE_NET, _ADAPT, _USE_PSI, _RCOND, _GUARD, _LEAK, _C2B = range(12)
-_HEADER = 12
 # Tolerance ε of the smooth projection of Ĉ2 (``c2_bound``): it starts acting at
 # ρ / sqrt(1 + ε) = 0.95 ρ and holds the estimate at ρ.
 _C2_EPS = 0.1
@@ -84,8 +82,27 @@ def _relative_deviation(params, oa, oc20, cs, oc2, n, work, od):
     return dd
 
 
-# Dimensions of a specialized copy of the template (bound by ``specialize``; placeholders).
+# Dimensions of a specialized copy of the template and the offsets of its vectors (bound by
+# ``specialize`` from ranb_params' layouts, :func:`_constants`; placeholders here).
 N = Q = UNBOUND
+P_N = P_Q = P_SIGMA = P_GAMMA_TAU = P_GAMMA_D = P_USE_NETWORK = P_ADAPT = P_USE_PSI = UNBOUND
+P_RCOND_MIN = P_LOOP_GUARD = P_LEAKAGE = P_C2_BOUND = UNBOUND
+P_K1 = P_K2 = P_GAMMA_C1 = P_GAMMA_C2 = P_GAMMA_W = P_CENTERS = P_INVERSE_SQUARE_WIDTHS = UNBOUND
+P_INITIAL_STATE = P_C2_INIT_INVERSE = UNBOUND
+S_C1_HAT = S_C2_HAT = S_W_HAT = S_LAMBDA_TAU = S_LAMBDA_D = S_SIZE = UNBOUND
+W_TMP = W_TMP2 = W_RHS = W_A = W_B = W_F = W_INVERSE = W_LU = W_KEY = W_RCOND = UNBOUND
+W_FEATURES = W_DEVIATION = W_GRADIENT = UNBOUND
+
+
+def _constants(n: int, q: int) -> dict[str, int]:
+    """The globals a specialized copy reads: n, q and every offset of its three vectors."""
+    return {
+        "N": int(n),
+        "Q": int(q),
+        **params_layout(n, q).constants("P_"),
+        **state_layout(n, q).constants("S_"),
+        **work_layout(n, q).constants("W_"),
+    }
 
 
 def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
@@ -98,47 +115,47 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     n = N
     q = Q
     nn = n * n
-    sigma = params[_SIGMA]
-    use_net = params[_USE_NET] != 0.0
-    adapt = params[_ADAPT] != 0.0
-    use_psi = params[_USE_PSI] != 0.0
-    # Offsets into params.
-    oK1 = _HEADER
-    oK2 = oK1 + nn
-    oGC1 = oK2 + nn
-    oGC2 = oGC1 + nn
-    oGW = oGC2 + nn
+    sigma = params[P_SIGMA]
+    use_net = params[P_USE_NETWORK] != 0.0
+    adapt = params[P_ADAPT] != 0.0
+    use_psi = params[P_USE_PSI] != 0.0
+    # Offsets into params (ranb_params.params_layout).
+    oK1 = P_K1
+    oK2 = P_K2
+    oGC1 = P_GAMMA_C1
+    oGC2 = P_GAMMA_C2
+    oGW = P_GAMMA_W
     qp = padded_nodes(q)  # row length of the packed network (nn/rbf.py)
-    oCen = oGW + q
-    oW2 = oCen + qp * 2 * n
-    oInit = oW2 + qp  # the initial estimates, which the leakage pulls toward
-    oC20 = oInit + nn  # Ĉ2(0)
-    oA = oInit + 2 * nn + q + 2  # Ĉ2(0)^-1, the metric of the projection of Ĉ2
-    # Offsets into the controller state.
-    oC1 = 0
-    oC2 = nn
-    oW = 2 * nn
-    lam_tau = cs[2 * nn + q]
-    lam_d = cs[2 * nn + q + 1]
+    oCen = P_CENTERS
+    oW2 = P_INVERSE_SQUARE_WIDTHS
+    oInit = P_INITIAL_STATE  # the initial estimates, which the leakage pulls toward
+    oC20 = P_INITIAL_STATE + S_C2_HAT  # Ĉ2(0)
+    oA = P_C2_INIT_INVERSE  # Ĉ2(0)^-1, the metric of the projection of Ĉ2
+    # Offsets into the controller state (ranb_params.state_layout).
+    oC1 = S_C1_HAT
+    oC2 = S_C2_HAT
+    oW = S_W_HAT
+    lam_tau = cs[S_LAMBDA_TAU]
+    lam_d = cs[S_LAMBDA_D]
     # Offsets into out: z1, z2, monitors, fault.
     oz1 = 0
     oz2 = n
     om = 2 * n
     ofault = 2 * n + 8
-    # Offsets into work.
-    w_tmp = 0
-    w_tmp2 = n
-    w_rhs = 2 * n
-    w_a = 3 * n
-    w_b = 4 * n
-    w_f = 5 * n
-    w_inv = 6 * n
-    w_lu = 6 * n + nn
-    w_key = 6 * n + 2 * nn
-    w_rc = 6 * n + 3 * nn
-    w_h = 6 * n + 3 * nn + 1  # rbf_features writes padded_nodes(q) entries
-    w_d = w_h + qp  # the projection of Ĉ2: Δ, then Γ G
-    w_g = w_d + nn  # its gradient G
+    # Offsets into work (ranb_params.work_layout).
+    w_tmp = W_TMP
+    w_tmp2 = W_TMP2
+    w_rhs = W_RHS
+    w_a = W_A
+    w_b = W_B
+    w_f = W_F
+    w_inv = W_INVERSE
+    w_lu = W_LU
+    w_key = W_KEY
+    w_rc = W_RCOND
+    w_h = W_FEATURES  # rbf_features writes padded_nodes(q) entries
+    w_d = W_DEVIATION  # the projection of Ĉ2: Δ, then Γ G
+    w_g = W_GRADIENT  # its gradient G
 
     # (8), (13), (14): z1 = p - p_d, alpha = -K1 z1 + p_d', z2 = v - alpha.
     for i in range(n):
@@ -164,7 +181,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     same = True
     for i in range(nn):
         same &= work[w_key + i] == cs[oC2 + i]
-    rho = params[_C2B]
+    rho = params[P_C2_BOUND]
     if same:
         rcond = work[w_rc]
     else:
@@ -185,7 +202,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
         for i in range(nn):
             work[w_key + i] = cs[oC2 + i]
         work[w_rc] = rcond
-    if not rcond > params[_RCOND]:
+    if not rcond > params[P_RCOND_MIN]:
         out[ofault] = rcond
         return SINGULAR_C2
 
@@ -206,7 +223,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
         # Optional guard (off by default, notes §5): the force uses min(λ̂_τ, g/|b|), so that
         # |f| <= g < 1 and the loop of notes §3 always has its bounded root. λ̂_τ itself still
         # adapts by (20); only its use in Ψ is projected.
-        guard = params[_GUARD]
+        guard = params[P_LOOP_GUARD]
         if guard > 0.0:
             nb = norm2_at(work, w_b, n)
             if lam_tau * nb > guard:
@@ -241,10 +258,10 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     # (17)-(21): every rate vanishes inside the dead-zone |z2| <= σ (notes §4).
     active = adapt and nz2 > sigma
     out[om + 5] = 1.0 if active else 0.0
-    leak = params[_LEAK] if adapt else 0.0
+    leak = params[P_LEAKAGE] if adapt else 0.0
     if not active:
         # A compile-time count: stored inline, where a runtime one becomes a call to memset.
-        for i in range(2 * nn + q + 2):
+        for i in range(S_SIZE):
             cs_dot[i] = 0.0
         if leak == 0.0:
             return OK
@@ -257,8 +274,8 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
                 cs_dot[oC2 + i * n + j] = work[w_tmp2 + i] * tau[j]  # (18)
         for k in range(q):
             cs_dot[oW + k] = params[oGW + k] * work[w_h + k] * nz2 if use_net else 0.0  # (19)
-        cs_dot[2 * nn + q] = params[_GTAU] * nz2 * ntau  # (20)
-        cs_dot[2 * nn + q + 1] = params[_GD] * nz2  # (21)
+        cs_dot[S_LAMBDA_TAU] = params[P_GAMMA_TAU] * nz2 * ntau  # (20)
+        cs_dot[S_LAMBDA_D] = params[P_GAMMA_D] * nz2  # (21)
     if leak > 0.0:
         # Notes §4: Ioannou's σ-modification, -σ_L Γ (θ̂ - θ̂(0)) on each estimate with its own
         # rate Γ, inside the dead-zone too. Toward the initial estimate rather than zero: Ĉ2
@@ -269,17 +286,19 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
                 d2 = 0.0
                 for k in range(n):
                     d1 += params[oGC1 + i * n + k] * (
-                        cs[oC1 + k * n + j] - params[oInit + k * n + j]
+                        cs[oC1 + k * n + j] - params[oInit + S_C1_HAT + k * n + j]
                     )
                     d2 += params[oGC2 + i * n + k] * (
-                        cs[oC2 + k * n + j] - params[oInit + nn + k * n + j]
+                        cs[oC2 + k * n + j] - params[oInit + S_C2_HAT + k * n + j]
                     )
                 cs_dot[oC1 + i * n + j] -= leak * d1
                 cs_dot[oC2 + i * n + j] -= leak * d2
         for k in range(q):
-            cs_dot[oW + k] -= leak * params[oGW + k] * (cs[oW + k] - params[oInit + 2 * nn + k])
-        cs_dot[2 * nn + q] -= leak * params[_GTAU] * (lam_tau - params[oInit + 2 * nn + q])
-        cs_dot[2 * nn + q + 1] -= leak * params[_GD] * (lam_d - params[oInit + 2 * nn + q + 1])
+            cs_dot[oW + k] -= leak * params[oGW + k] * (cs[oW + k] - params[oInit + S_W_HAT + k])
+        cs_dot[S_LAMBDA_TAU] -= (
+            leak * params[P_GAMMA_TAU] * (lam_tau - params[oInit + S_LAMBDA_TAU])
+        )
+        cs_dot[S_LAMBDA_D] -= leak * params[P_GAMMA_D] * (lam_d - params[oInit + S_LAMBDA_D])
     if rho > 0.0:
         # Optional (notes §5): the smooth projection of Lavretsky and Wise (Robust and Adaptive
         # Control, 2013, §11.4), with Γ_C2 as its metric, keeps Δ = Ĉ2(0)^-1 (Ĉ2 - Ĉ2(0)) in
@@ -314,54 +333,59 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     return OK
 
 
-@njit(cache=True)
-def ranb_monitor(cs, params, out):
+def _ranb_monitor_template(cs, params, out):
     """Monitors 0-4 (see ``MONITORS``): the norms of Ĉ1, Ĉ2, Ŵ and the two robust gains."""
-    n = int(params[_N])
-    q = int(params[_Q])
+    n = N
+    q = Q
     nn = n * n
     om = 2 * n
-    out[om + 0] = norm2_at(cs, 0, nn)
-    out[om + 1] = norm2_at(cs, nn, nn)
-    out[om + 2] = norm2_at(cs, 2 * nn, q)
-    out[om + 3] = cs[2 * nn + q]
-    out[om + 4] = cs[2 * nn + q + 1]
+    out[om + 0] = norm2_at(cs, S_C1_HAT, nn)
+    out[om + 1] = norm2_at(cs, S_C2_HAT, nn)
+    out[om + 2] = norm2_at(cs, S_W_HAT, q)
+    out[om + 3] = cs[S_LAMBDA_TAU]
+    out[om + 4] = cs[S_LAMBDA_D]
 
 
 @cache
 def ranb_kernel(n: int, q: int) -> Any:
     """The compiled law for n coordinates and q nodes (cached on disk per (n, q)); inlined
     into the closed loop that calls it."""
-    template = specialize(_ranb_template, {"N": int(n), "Q": int(q)})
+    template = specialize(_ranb_template, _constants(n, q))
     return njit(cache=True, inline="always")(template)
+
+
+@cache
+def ranb_monitor(n: int, q: int) -> Any:
+    """The compiled monitor kernel of the law for n coordinates and q nodes."""
+    return njit(cache=True)(specialize(_ranb_monitor_template, _constants(n, q)))
 
 
 def ranb_controller(
     n: int,
     network: RBFNetwork,
-    K1: float | np.ndarray = 6.0,
-    K2: float | np.ndarray = 27.0,
-    sigma: float = 0.35,
-    Gamma_W: float | np.ndarray = 7.0,
-    Gamma_C1: float | np.ndarray = 1e-4,
-    Gamma_C2: float | np.ndarray = 1e-4,
-    gamma_tau: float = 1e-3,
-    gamma_d: float = 1e-3,
+    K1: float | np.ndarray = LAW_DEFAULTS.K1,
+    K2: float | np.ndarray = LAW_DEFAULTS.K2,
+    sigma: float = LAW_DEFAULTS.sigma,
+    Gamma_W: float | np.ndarray = LAW_DEFAULTS.Gamma_W,
+    Gamma_C1: float | np.ndarray = LAW_DEFAULTS.Gamma_C1,
+    Gamma_C2: float | np.ndarray = LAW_DEFAULTS.Gamma_C2,
+    gamma_tau: float = LAW_DEFAULTS.gamma_tau,
+    gamma_d: float = LAW_DEFAULTS.gamma_d,
     C1_hat_init: np.ndarray | None = None,
     C2_hat_init: np.ndarray | None = None,
-    W_hat_init: float | np.ndarray = 0.0,
-    lambda_tau_init: float = 0.0,
-    lambda_d_init: float = 0.0,
+    W_hat_init: float | np.ndarray = LAW_DEFAULTS.W_hat_init,
+    lambda_tau_init: float = LAW_DEFAULTS.lambda_tau_init,
+    lambda_d_init: float = LAW_DEFAULTS.lambda_d_init,
     use_network: bool = True,
     adapt: bool = True,
     use_psi: bool = True,
-    loop_guard: float = 0.0,
-    leakage: float = 0.0,
-    c2_bound: float = 0.0,
-    rcond_min: float = 1e-12,
+    loop_guard: float = LAW_DEFAULTS.loop_guard,
+    leakage: float = LAW_DEFAULTS.leakage,
+    c2_bound: float = LAW_DEFAULTS.c2_bound,
+    rcond_min: float = LAW_DEFAULTS.rcond_min,
     name: str = "ranb",
 ) -> Controller:
-    """Build the paper's law with its gains (defaults: Section 4 and notes §5).
+    """Build the paper's law with its gains (defaults: :data:`~.ranb_params.LAW_DEFAULTS`).
 
     Parameters
     ----------
@@ -466,56 +490,67 @@ def ranb_controller(
         if not (np.isfinite(value) and value >= 0.0):
             raise ValueError(f"{label} must be finite and at least 0, got {value}")
 
-    header = np.zeros(_HEADER)
-    header[_N] = n
-    header[_Q] = q
-    header[_SIGMA] = sigma
-    header[_GTAU] = gamma_tau
-    header[_GD] = gamma_d
-    header[_USE_NET] = float(use_network)
-    header[_ADAPT] = float(adapt)
-    header[_USE_PSI] = float(use_psi)
-    header[_RCOND] = rcond_min
-    header[_GUARD] = loop_guard
-    header[_LEAK] = leakage
-    header[_C2B] = c2_bound
-    state0 = np.concatenate([C1_0.ravel(), C2_0.ravel(), W0, [lambda_tau_init, lambda_d_init]])
-    params = np.concatenate(
-        [
-            header,
-            K1m.ravel(),
-            K2m.ravel(),
-            GC1.ravel(),
-            GC2.ravel(),
-            GW,
-            network.packed(),
-            state0,
-            inv,  # Ĉ2(0)^-1, row-major: the projection's metric
-        ]
+    layout = params_layout(n, q)
+    state0 = state_layout(n, q).pack(
+        {"C1_hat": C1_0, "C2_hat": C2_0, "W_hat": W0, "lambda_tau": lambda_tau_init,
+         "lambda_d": lambda_d_init}
+    )  # fmt: skip
+    packed_network = network.packed()
+    header = {
+        "n": n,
+        "q": q,
+        "sigma": sigma,
+        "gamma_tau": gamma_tau,
+        "gamma_d": gamma_d,
+        "use_network": float(use_network),
+        "adapt": float(adapt),
+        "use_psi": float(use_psi),
+        "rcond_min": rcond_min,
+        "loop_guard": loop_guard,
+        "leakage": leakage,
+        "c2_bound": c2_bound,
+    }
+    params = layout.pack(
+        {
+            **header,
+            "K1": K1m,
+            "K2": K2m,
+            "Gamma_C1": GC1,
+            "Gamma_C2": GC2,
+            "Gamma_W": GW,
+            # RBFNetwork.packed: the centers' rows, then the row of 1/g^2.
+            "centers": packed_network[: -padded_nodes(q)],
+            "inverse_square_widths": packed_network[-padded_nodes(q) :],
+            "initial_state": state0,
+            "C2_init_inverse": inv,  # row-major: the projection's metric
+        }
     )
-    blocks = (
-        StateBlock("C1_hat", (n, n), ("row", "col"), "estimate of C1 (eq. 17)", "1/s"),
+    # Names, dims and units of the state's blocks; their order and shapes are the layout's.
+    described = {
+        "C1_hat": (("row", "col"), "estimate of C1 (eq. 17)", "1/s"),
         # Ĉ2 estimates the inverse inertia: entry (i, j) is in units of p_i/s^2 per unit of
         # tau_j (1/kg, 1/(kg m^2) or mixed for the ship), so no one unit fits the block.
-        StateBlock(
-            "C2_hat",
-            (n, n),
+        "C2_hat": (
             ("row", "col"),
             "estimate of C2 (eq. 18), the inverse inertia: p_i/s^2 per unit of tau_j",
             None,
         ),
-        StateBlock("W_hat", (q,), ("node",), "RBF weight estimate (eq. 19)"),
-        StateBlock("lambda_tau", (), (), "robust input gain estimate (eq. 20)"),
-        StateBlock("lambda_d", (), (), "robust disturbance gain estimate (eq. 21)"),
+        "W_hat": (("node",), "RBF weight estimate (eq. 19)", "1"),
+        "lambda_tau": ((), "robust input gain estimate (eq. 20)", "1"),
+        "lambda_d": ((), "robust disturbance gain estimate (eq. 21)", "1"),
+    }
+    blocks = tuple(
+        StateBlock(name, shape, *described[name])
+        for name, shape in state_layout(n, q).shapes.items()
     )
     return Controller(
         name=name,
         n=n,
         params=params,
         kernel=ranb_kernel(n, q),
-        monitor=ranb_monitor,
+        monitor=ranb_monitor(n, q),
         initial_state=state0,
-        work_size=6 * n + 5 * n * n + 1 + padded_nodes(q),
+        work_size=work_layout(n, q).size,
         state_blocks=blocks,
         metadata={
             "K1": K1m.tolist(),

@@ -23,17 +23,29 @@ No controller state. ``out``: z1 = e, z2 = s, every monitor NaN.
 
 from __future__ import annotations
 
+from typing import Any, Literal
+
 import numpy as np
 from numba import njit
+from pydantic import field_validator
 
 from .._jit.linalg import matvec_at
 from ..plants.base import Plant
 from ..references import Reference
 from .base import MONITORS, OK, Controller, gain_matrix, input_scale_matrix
-from .gain_rules import matched_sliding_gains
+from .gain_rules import (
+    PAPER_SLIDING,
+    InputScale,
+    input_scale,
+    input_scale_for,
+    matched_sliding_gains,
+)
+from .registry import ControllerConfig, ControllerKind, Gain, Variant, positive_gain
 
 __all__ = [
+    "KIND",
     "SWITCHING",
+    "SlidingModeControllerConfig",
     "reference_perturbation",
     "sliding_mode_controller",
     "sliding_mode_kernel",
@@ -45,7 +57,7 @@ SWITCHING = ("sign", "saturation")
 
 _N, _SWITCH = range(2)
 _HEADER = 2
-_DEFAULTS = matched_sliding_gains(6.0, 27.0)
+_DEFAULTS = PAPER_SLIDING
 _N_MON = len(MONITORS)
 
 
@@ -246,3 +258,88 @@ def switching_gain_rule(
     eta = margin * np.max(np.abs(w), axis=0)
     lam = np.diag(gain_matrix(Lambda, model.n, "Lambda"))
     return eta, eta / lam
+
+
+class SlidingModeControllerConfig(ControllerConfig):
+    """Model-free sliding mode on s = z2 (controllers/sliding_mode.py).
+
+    ``switching_gain`` defaults to the rule of :func:`switching_gain_rule` on the paper's
+    scenario (three entries: a plant of another size states its own);
+    ``boundary_layer = "balance"`` means φ = η / Λ.
+    """
+
+    kind: Literal["sliding_mode"] = "sliding_mode"
+    switching: Literal["sign", "saturation"] = "saturation"
+    Lambda: Gain = PAPER_SLIDING["Lambda"]
+    K: Gain = PAPER_SLIDING["K"]
+    switching_gain: float | list[float] = [0.47, 0.46, 0.47]
+    boundary_layer: Literal["balance"] | float | list[float] = "balance"
+    input_scale: InputScale = "nominal"
+
+    _check_gains = field_validator("Lambda", "K")(positive_gain)
+
+    def build(self, plant: Plant) -> Controller:
+        """The controller this section describes, for ``plant``."""
+        return sliding_mode_controller(
+            plant.n,
+            switching_gain=np.asarray(self.switching_gain, float),
+            boundary_layer=(
+                None if self.boundary_layer == "balance" else np.asarray(self.boundary_layer)
+            ),
+            switching=self.switching,
+            Lambda=np.asarray(self.Lambda, float),
+            K=np.asarray(self.K, float),
+            B=input_scale_for(self.input_scale, plant),
+        )
+
+
+def matched_switching_gain(
+    table: SlidingModeControllerConfig, plant: Plant, reference: Reference, horizon: float
+) -> dict[str, Any]:
+    """The switching gain of :func:`switching_gain_rule` for the plant's nominal model along
+    the reference (none without a nominal EL view).
+
+    Raises
+    ------
+    ValueError
+        The nominal model raised, or gave a value that is not finite, along the reference.
+    """
+    model = plant.nominal
+    if model is None or model.inertia is None:
+        return {}
+    B = input_scale(table.input_scale, plant.nominal_inverse_inertia, plant.n)
+    try:
+        eta, _ = switching_gain_rule(model, reference, B, horizon, np.asarray(table.Lambda, float))
+    except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
+        raise ValueError(
+            f"switching_gain: its rule evaluates the nominal model along the reference, which "
+            f"raised {type(exc).__name__}: {exc}"
+        ) from None
+    if not np.all(np.isfinite(eta)):
+        raise ValueError(
+            "switching_gain: its rule evaluates the nominal model along the reference, which "
+            "gave a value that is not finite"
+        )
+    return {"switching_gain": eta.tolist()}
+
+
+KIND = ControllerKind(
+    SlidingModeControllerConfig,
+    "sliding mode",
+    variants=(
+        Variant(
+            "sliding_mode_sat",
+            "sliding mode, boundary layer",
+            lambda table: table.model_copy(update={"switching": "saturation"}),
+        ),
+        Variant(
+            "sliding_mode_sign",
+            "sliding mode, sign switching",
+            lambda table: table.model_copy(update={"switching": "sign"}),
+        ),
+    ),
+    gain_rule=matched_sliding_gains,
+    plant_rule=matched_switching_gain,
+    plant_rule_keys=("switching_gain",),
+)
+"""The ``sliding_mode`` kind (registered by :mod:`eltrack.controllers`)."""

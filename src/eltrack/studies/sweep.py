@@ -25,12 +25,13 @@ import numpy as np
 import xarray as xr
 from rich.table import Table
 
-from .experiment import run_scenario
-from .interrupts import Interrupted, kept_on_interrupt
-from .metrics import METRIC_NAMES, compute_metrics, write_json
-from .plots import remove_figure, save_figure, subplots
-from .scenario import RanbControllerConfig, Scenario, ScenarioError, python_value
-from .tables import format_value, rich_table, to_csv, to_markdown, write_text
+from ..controllers.ranb_config import RanbControllerConfig
+from ..experiment import run_scenario
+from ..interrupts import Interrupted, kept_on_interrupt
+from ..metrics import METRIC_NAMES, compute_metrics, write_json
+from ..plots import remove_figure, save_figure, subplots
+from ..scenario import Scenario, ScenarioError, python_value
+from ..tables import format_value, rich_table, to_csv, to_markdown, write_text
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

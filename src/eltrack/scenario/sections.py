@@ -1,0 +1,363 @@
+"""The plant and reference tables of a scenario: each ``kind`` selects its model (a tagged
+union), and each model builds its component.
+
+The controller tables are declared with their laws (:mod:`eltrack.controllers.registry`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal, get_args
+
+from pydantic import Field, field_validator
+
+from ..controllers.registry import ConfigSection as _Section
+from ..plants.arm2 import arm2_plant
+from ..plants.base import Plant
+from ..plants.el import el_plant
+from ..plants.urdf import urdf_plant
+from ..plants.user import call_factory, load_user_module, user_function
+from ..plants.usv import usv_plant
+from ..references import (
+    Reference,
+    circle_reference,
+    figure_eight_reference,
+    sinusoid_reference,
+)
+from .errors import ScenarioError
+
+__all__ = [
+    "PLANT_KINDS",
+    "REFERENCE_KINDS",
+    "Arm2PlantConfig",
+    "CircleReferenceConfig",
+    "Disturbance",
+    "FigureEightReferenceConfig",
+    "JointDisturbance",
+    "PlantConfig",
+    "PythonPlantConfig",
+    "ReferenceConfig",
+    "SinusoidReferenceConfig",
+    "UrdfPlantConfig",
+    "UsvPlantConfig",
+]
+
+# --- plants -------------------------------------------------------------------------------
+
+
+class Disturbance(_Section):
+    """``d_i(t) = offset_i + sin_amplitude_i sin(w_i t) + cos_amplitude_i cos(w_i t)``."""
+
+    offset: list[float] = [0.0, 0.0, 0.1]
+    sin_amplitude: list[float] = [0.5, 0.0, 0.0]
+    cos_amplitude: list[float] = [0.0, -0.1, 0.0]
+    frequency: list[float] = [1.0, 1.0, 1.0]
+
+
+class UsvPlantConfig(_Section):
+    """CyberShip II with uncertainty factors (notes §1) and a body-frame disturbance."""
+
+    kind: Literal["usv"] = "usv"
+    PATH_KEYS = ("parameters",)
+    parameters: str = "cybership2"
+    mass_factor: float = Field(1.2, gt=0)
+    coriolis_factor: float = Field(1.2, ge=0)
+    damping_factor: float = Field(1.2, ge=0)
+    initial_position: list[float] = [5.0, 0.0, math.pi / 2]
+    initial_velocity: list[float] = [0.0, 0.0, 0.0]
+    disturbance: Disturbance = Disturbance()
+
+    @field_validator("initial_position", "initial_velocity")
+    @classmethod
+    def _three(cls, v: list[float]) -> list[float]:
+        if len(v) != 3:
+            raise ValueError("needs 3 entries (x, y, psi) or (u, v, r)")
+        return v
+
+    def build(self) -> Plant:
+        """The plant this section describes."""
+        d = self.disturbance
+        for name in ("offset", "sin_amplitude", "cos_amplitude", "frequency"):
+            if len(getattr(d, name)) != 3:
+                raise ScenarioError(f"plant.disturbance.{name}: needs 3 entries")
+        return usv_plant(
+            parameters=self.parameters,
+            mass_factor=self.mass_factor,
+            coriolis_factor=self.coriolis_factor,
+            damping_factor=self.damping_factor,
+            disturbance_offset=tuple(d.offset),
+            disturbance_sin=tuple(d.sin_amplitude),
+            disturbance_cos=tuple(d.cos_amplitude),
+            disturbance_frequency=tuple(d.frequency),
+            initial_eta=tuple(self.initial_position),
+            initial_nu=tuple(self.initial_velocity),
+        )
+
+
+class JointDisturbance(_Section):
+    """Per coordinate ``d_i(t) = offset_i + sin_amplitude_i sin(w_i t) + cos_amplitude_i
+    cos(w_i t)`` with ``w_i = frequency_i``, entering as in eq. (1): ``D p'' + V v + G + d =
+    tau``. An empty list means zero (frequency: 1 rad/s)."""
+
+    offset: list[float] = []
+    sin_amplitude: list[float] = []
+    cos_amplitude: list[float] = []
+    frequency: list[float] = []
+
+    def arguments(self) -> dict[str, list[float]]:
+        """Keyword arguments of the EL plant builders (plants/el.py, arm2.py, urdf.py)."""
+        return {
+            "disturbance_offset": self.offset,
+            "disturbance_sin": self.sin_amplitude,
+            "disturbance_cos": self.cos_amplitude,
+            "disturbance_frequency": self.frequency,
+        }
+
+    def check(self, n: int) -> None:
+        """Each non-empty list has one entry per coordinate."""
+        for name in ("offset", "sin_amplitude", "cos_amplitude", "frequency"):
+            size = len(getattr(self, name))
+            if size not in (0, n):
+                raise ScenarioError(
+                    f"plant.disturbance.{name}: has {size} entries, the plant has {n} coordinates"
+                )
+
+
+class Arm2PlantConfig(_Section):
+    """The two-link planar arm with gravity (plants/arm2.py, Slotine and Li 1991 parameters)."""
+
+    kind: Literal["arm2"] = "arm2"
+    PATH_KEYS = ("parameters",)
+    parameters: str = "arm2"
+    link_mass_factors: list[float] = [1.0, 1.0]
+    viscous_friction: list[float] = [0.0, 0.0]
+    initial_position: list[float] = [0.0, 0.0]
+    initial_velocity: list[float] = [0.0, 0.0]
+    disturbance: JointDisturbance = JointDisturbance()
+
+    @field_validator("link_mass_factors", "viscous_friction", "initial_position",
+                     "initial_velocity")  # fmt: skip
+    @classmethod
+    def _two(cls, v: list[float]) -> list[float]:
+        if len(v) != 2:
+            raise ValueError("needs 2 entries (one per joint)")
+        return v
+
+    def build(self) -> Plant:
+        """The plant this section describes."""
+        self.disturbance.check(2)
+        d = self.disturbance
+        return arm2_plant(
+            parameters=self.parameters,
+            link_mass_factors=tuple(self.link_mass_factors),
+            viscous_friction=tuple(self.viscous_friction),
+            disturbance_offset=tuple(d.offset or [0.0, 0.0]),
+            disturbance_sin=tuple(d.sin_amplitude or [0.0, 0.0]),
+            disturbance_cos=tuple(d.cos_amplitude or [0.0, 0.0]),
+            disturbance_frequency=tuple(d.frequency or [1.0, 1.0]),
+            initial_position=tuple(self.initial_position),
+            initial_velocity=tuple(self.initial_velocity),
+        )
+
+
+class UrdfPlantConfig(_Section):
+    """Any fixed-base URDF robot through Pinocchio (plants/urdf.py; ``eltrack[urdf]``).
+
+    ``urdf``: ``"arm2"`` (shipped), ``"panda"`` or ``"ur5"`` (example-robot-data),
+    ``"example-robot-data:<path>"``, or a ``.urdf`` file. Empty ``initial_position`` means
+    Pinocchio's neutral configuration.
+    """
+
+    kind: Literal["urdf"] = "urdf"
+    PATH_KEYS = ("urdf",)
+    urdf: str = "arm2"
+    locked_joints: list[str] = []
+    locked_positions: list[float] = []
+    gravity: list[float] = [0.0, 0.0, -9.81]
+    mass_factor: float = Field(1.0, gt=0)
+    coriolis_factor: float = 1.0
+    gravity_factor: float = 1.0
+    initial_position: list[float] = []
+    initial_velocity: list[float] = []
+    disturbance: JointDisturbance = JointDisturbance()
+
+    def build(self) -> Plant:
+        """The plant this section describes."""
+        return urdf_plant(
+            self.urdf,
+            self.initial_position or None,
+            self.initial_velocity or None,
+            locked_joints=self.locked_joints,
+            locked_positions=self.locked_positions or None,
+            gravity=self.gravity,
+            mass_factor=self.mass_factor,
+            coriolis_factor=self.coriolis_factor,
+            gravity_factor=self.gravity_factor,
+            **self.disturbance.arguments(),
+        )
+
+
+class PythonPlantConfig(_Section):
+    """A plant written in Python (plants/user.py).
+
+    ``module``: a ``.py`` file or an importable module; a relative path in a scenario file is
+    relative to that file's folder.
+    Either ``factory`` names a function returning an eltrack Plant, called with ``options``;
+    or ``inertia``, ``coriolis``, ``gravity`` (and ``disturbance_function``) name the
+    functions of eq. (1), run with this section's initial state, factors and disturbance.
+    ``execution``: ``"auto"`` (compiled when every function is ``numba.njit``),
+    ``"compiled"``, or ``"interpreted"`` (called back from the compiled loop).
+    """
+
+    kind: Literal["python"] = "python"
+    PATH_KEYS = ("module",)
+    module: str
+    factory: str = ""
+    options: dict[str, Any] = {}
+    inertia: str = "inertia"
+    coriolis: str = "coriolis"
+    gravity: str = "gravity"
+    disturbance_function: str = ""
+    execution: Literal["auto", "compiled", "interpreted"] = "auto"
+    name: str = "python"
+    mass_factor: float = Field(1.0, gt=0)
+    coriolis_factor: float = 1.0
+    gravity_factor: float = 1.0
+    initial_position: list[float] = []
+    initial_velocity: list[float] = []
+    coordinates: list[str] = []
+    coordinate_units: list[str] = []
+    actuator_units: list[str] = []
+    disturbance: JointDisturbance = JointDisturbance()
+
+    def build(self) -> Plant:
+        """The plant this section describes."""
+        module = load_user_module(self.module)
+        if self.factory:
+            # Compared with the defaults, not with the keys given: a dumped and reloaded
+            # scenario states every key.
+            unused = [
+                key
+                for key, field in type(self).model_fields.items()
+                if key not in ("kind", "module", "factory", "options")
+                and getattr(self, key) != field.default
+            ]
+            if unused:
+                raise ScenarioError(
+                    f"plant.{sorted(unused)[0]}: not used with plant.factory "
+                    "(pass the factory's settings in plant.options)"
+                )
+            return call_factory(module, self.factory, dict(self.options))
+        if self.options:
+            raise ScenarioError("plant.options: only used with plant.factory")
+        if not self.initial_position:
+            raise ScenarioError("plant.initial_position: needed (one entry per coordinate)")
+        n = len(self.initial_position)
+        self.disturbance.check(n)
+        disturbance = (
+            user_function(module, self.disturbance_function, "disturbance_function")
+            if self.disturbance_function
+            else None
+        )
+        return el_plant(
+            user_function(module, self.inertia, "inertia"),
+            user_function(module, self.coriolis, "coriolis"),
+            user_function(module, self.gravity, "gravity"),
+            self.initial_position,
+            self.initial_velocity or None,
+            disturbance=disturbance,
+            mass_factor=self.mass_factor,
+            coriolis_factor=self.coriolis_factor,
+            gravity_factor=self.gravity_factor,
+            name=self.name,
+            coordinates=self.coordinates or None,
+            coordinate_units=self.coordinate_units or None,
+            actuator_units=self.actuator_units or None,
+            compiled={"auto": None, "compiled": True, "interpreted": False}[self.execution],
+            metadata={"module": self.module},
+            **self.disturbance.arguments(),
+        )
+
+
+PlantConfig = Annotated[
+    UsvPlantConfig | Arm2PlantConfig | UrdfPlantConfig | PythonPlantConfig,
+    Field(discriminator="kind"),
+]
+
+
+# --- references ---------------------------------------------------------------------------
+
+
+class CircleReferenceConfig(_Section):
+    """The paper's circle with heading along the tangent."""
+
+    kind: Literal["circle"] = "circle"
+    radius: float = Field(5.0, gt=0)
+    angular_rate: float = 0.2
+    center: list[float] = [0.0, 0.0]
+    heading_offset: float = math.pi / 2
+
+    def build(self, plant: Plant) -> Reference:
+        """The reference this section describes, for ``plant``."""
+        if len(self.center) != 2:
+            raise ScenarioError("reference.center: needs 2 entries")
+        return circle_reference(
+            self.radius, self.angular_rate, tuple(self.center), self.heading_offset
+        )
+
+
+class FigureEightReferenceConfig(_Section):
+    """Figure-eight ``[c_x + A sin wt, c_y + B sin 2wt]`` with heading along the tangent."""
+
+    kind: Literal["figure_eight"] = "figure_eight"
+    x_amplitude: float = Field(6.0, gt=0)
+    y_amplitude: float = Field(3.0, gt=0)
+    angular_rate: float = Field(0.1, gt=0)
+    center: list[float] = [0.0, 0.0]
+
+    def build(self, plant: Plant) -> Reference:
+        """The reference this section describes, for ``plant``."""
+        if len(self.center) != 2:
+            raise ScenarioError("reference.center: needs 2 entries")
+        return figure_eight_reference(
+            self.x_amplitude, self.y_amplitude, self.angular_rate, tuple(self.center)
+        )
+
+
+class SinusoidReferenceConfig(_Section):
+    """Per coordinate ``p_d = offset + amplitude * sin(angular_frequency * t + phase)``."""
+
+    kind: Literal["sinusoid"] = "sinusoid"
+    offset: list[float]
+    amplitude: list[float]
+    angular_frequency: list[float]
+    phase: list[float] = []
+
+    def build(self, plant: Plant) -> Reference:
+        """The reference this section describes, for ``plant``."""
+        for name in ("offset", "amplitude", "angular_frequency", "phase"):
+            size = len(getattr(self, name))
+            if size != plant.n and not (name == "phase" and size == 0):
+                raise ScenarioError(
+                    f"reference.{name}: has {size} entries, the plant has {plant.n} coordinates"
+                )
+        return sinusoid_reference(
+            self.offset, self.amplitude, self.angular_frequency, self.phase or None
+        )
+
+
+ReferenceConfig = Annotated[
+    CircleReferenceConfig | FigureEightReferenceConfig | SinusoidReferenceConfig,
+    Field(discriminator="kind"),
+]
+
+
+def _kinds(union: Any) -> dict[str, type[_Section]]:
+    members = get_args(get_args(union)[0])
+    return {m.model_fields["kind"].default: m for m in members}
+
+
+PLANT_KINDS = _kinds(PlantConfig)
+"""Plant kind -> its table."""
+REFERENCE_KINDS = _kinds(ReferenceConfig)
+"""Reference kind -> its table."""
