@@ -235,15 +235,27 @@ def test_a_wrong_baseline_value_is_bad_input_before_any_run(override, controller
         compare(sc, ["ranb", controller], progress=lambda *a: pytest.fail("a run started"))
 
 
-def test_a_narrow_terminal_gets_the_table_without_the_per_actuator_columns(comparison):
+def test_the_terminal_table_shows_the_chattering_index_beside_accuracy(comparison):
+    # At every width the chattering index sits next to the accuracy columns, with each run's
+    # own value: sign switching's small error comes with a force that switches, on screen.
+    from eltrack.tables import format_value
+
     def headers(table):
         return [str(c.header) for c in table.columns]
 
-    assert "tv_tau_per_s" in headers(comparison.table(200))
-    assert "tv_tau_per_s" in headers(comparison.table())
-    narrow = headers(comparison.table(80))
-    assert "tv_tau_per_s" not in narrow and "max_abs_tau_late" not in narrow
-    assert narrow[0] == "controller" and narrow[-1] == "status"
+    for width in (80, None, 200):
+        table = comparison.table(width)
+        names = headers(table)
+        at = names.index("tv_tau_per_s")
+        assert names[at - 1] == "max_z1_all" and names[0] == "controller"
+        assert names[-1] == "status"
+        cells = list(table.columns[at]._cells)
+        assert cells == [format_value(run.metrics["tv_tau_per_s"], 3) for run in comparison.runs]
+    tv = {run.name: sum(run.metrics["tv_tau_per_s"] or [0.0]) for run in comparison.runs}
+    assert tv["sliding_mode_sign"] > 10 * tv["ranb"]  # the column tells the switching law apart
+    # Below 160 columns the per-actuator steady-state peak is left to comparison.md.
+    assert "max_abs_tau_late" in headers(comparison.table(200))
+    assert "max_abs_tau_late" not in headers(comparison.table(80))
 
 
 def test_the_terminal_table_keeps_names_whole_on_a_narrow_terminal():
@@ -445,7 +457,7 @@ def test_sweep_keeps_list_values_whole_and_names_its_steps(tmp_path):
 
 
 def test_a_chattering_law_is_told_from_the_others_by_its_total_variation():
-    from eltrack.studies.compare import _chattering
+    from eltrack.studies.comparison import _chattering
 
     # The paper run's figures: the laws' forces vary at 0.3-0.4 N/s, the sign switching's at
     # thousands.

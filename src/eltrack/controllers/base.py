@@ -164,7 +164,7 @@ class Controller:
     def unpack_state(self, states: np.ndarray) -> dict[str, np.ndarray]:
         """Split rows of controller states into named blocks, shaped ``(rows, *shape)``."""
         layout = Layout([(blk.name, blk.shape) for blk in self.state_blocks])
-        return layout.unpack(np.asarray(states).reshape(-1, self.state_size))
+        return layout.unpack(np.asarray(states))
 
     def evaluate(
         self,
