@@ -79,7 +79,7 @@ class Layout:
         rows = np.asarray(rows)
         lead = rows.shape[:-1]
         return {
-            name: rows[..., self.slice(name)].reshape(*lead, *shape)
+            name: rows[..., self.slice(name)].reshape(lead + shape)
             for name, shape in self.shapes.items()
         }
 
