@@ -242,3 +242,74 @@ def test_a_scenario_is_read_from_a_pipe(tmp_path):
     # A path that reads on for ever is refused at a size no scenario has.
     with pytest.raises(ScenarioError, match="/dev/zero: over 16 MB, not a TOML file"):
         load_scenario("/dev/zero")
+
+
+def test_a_relative_path_in_a_file_is_relative_to_that_files_folder(tmp_path, monkeypatch):
+    # One rule for every path key: the folder of the file that names it, not the working
+    # directory; names (a shipped set, a robot, an importable module) stay names.
+    from importlib import resources
+
+    folder = tmp_path / "study"
+    (folder / "ships").mkdir(parents=True)
+    shipped = resources.files("eltrack") / "plants" / "data" / "cybership2.toml"
+    (folder / "ships" / "mine.toml").write_text(shipped.read_text())
+    (folder / "usv.toml").write_text('[plant]\nparameters = "ships/mine.toml"\n')
+    (folder / "python.toml").write_text(
+        '[plant]\nkind = "python"\nmodule = "my_plant.py"\ninitial_position = [0.0]\n'
+    )
+    (folder / "robot.toml").write_text('[plant]\nkind = "urdf"\nurdf = "../arm.urdf"\n')
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    usv = load_scenario("../study/usv.toml")
+    assert usv.plant.parameters == str(folder / "ships" / "mine.toml")
+    assert usv.plant.build().n == 3  # found from another working directory
+    assert load_scenario(folder / "python.toml").plant.module == str(folder / "my_plant.py")
+    assert load_scenario(folder / "robot.toml").plant.urdf == str(tmp_path / "arm.urdf")
+    # Written out (a result's attribute), the path stays the file it named.
+    copy = tmp_path / "copy.toml"
+    copy.write_text(usv.to_toml())
+    assert load_scenario(copy).plant.parameters == usv.plant.parameters
+    for name in ("cybership2", "package.module", "example-robot-data:robots/x.urdf", "/abs/x.py"):
+        key = "module" if "." in name or name.startswith("/") else "parameters"
+        kind = "python" if key == "module" else "usv"
+        (folder / "named.toml").write_text(f'[plant]\nkind = "{kind}"\n{key} = "{name}"\n')
+        assert getattr(load_scenario(folder / "named.toml").plant, key) == name
+    # A path on the command line is the command line's: relative to the working directory.
+    given = load_scenario(folder / "usv.toml", {"plant.parameters": "ships/mine.toml"})
+    assert given.plant.parameters == "ships/mine.toml"
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"controller.sigmaa": 0.1}, "controller.sigmaa: unknown key; did you mean 'sigma'?"),
+        ({"controller.rbf.nodez": 5}, "controller.rbf.nodez: unknown key; did you mean 'nodes'?"),
+        ({"plant.mass_facto": 1.0}, "plant.mass_facto: unknown key; did you mean 'mass_factor'?"),
+        ({"simulatoin.dt": 0.1}, "simulatoin: unknown key; did you mean 'simulation'?"),
+        ({"baselines.pdi.Kp": 1.0}, "baselines.pdi: unknown key; did you mean 'pid'?"),
+        ({"baselines.sliding_mode.Lamda": 1.0}, "unknown key; did you mean 'Lambda'?"),
+        ({"controller.kind": "pdi"}, "controller: unknown kind 'pdi'; did you mean 'pid'?"),
+        ({"reference.kind": "circel"}, "reference: unknown kind 'circel'; did you mean 'circle'?"),
+    ],
+)
+def test_a_misspelt_key_or_kind_gets_the_nearest_suggested(overrides, message):
+    with pytest.raises(ScenarioError) as caught:
+        load_scenario("paper_usv", overrides)
+    assert message in str(caught.value)
+
+
+def test_a_key_near_no_known_one_gets_no_guess():
+    with pytest.raises(ScenarioError) as caught:
+        load_scenario("paper_usv", {"controller.zzz": 1.0})
+    assert str(caught.value) == "paper_usv (built-in): controller.zzz: unknown key"
+
+
+def test_a_misspelt_key_in_a_file_or_an_unknown_scenario_gets_a_suggestion(tmp_path):
+    path = tmp_path / "typo.toml"
+    path.write_text("[controller]\nsgima = 0.2\n")
+    with pytest.raises(ScenarioError, match=r"typo.toml: controller.sgima: unknown key; did you "
+                                            r"mean 'sigma'\?"):  # fmt: skip
+        load_scenario(path)
+    with pytest.raises(ScenarioError, match=r"paper_usb: .*; did you mean 'paper_usv'\?"):
+        load_scenario("paper_usb")
