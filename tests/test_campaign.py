@@ -668,7 +668,7 @@ def test_a_model_that_raises_is_a_row_of_its_own(tmp_path, monkeypatch):
     scenario.write_text(
         (ROOT / "examples/user_plant.toml")
         .read_text()
-        .replace("examples/user_plant.py", str(module))
+        .replace('"user_plant.py"', f'"{module}"')
     )
     spec = tmp_path / "spec.toml"
     spec.write_text(RAISING_SPEC.format(scenario=scenario))
@@ -774,7 +774,7 @@ def test_a_user_module_is_named_absolutely_and_its_content_fixes_the_campaign(
     Path("raising.toml").write_text(
         (ROOT / "examples/user_plant.toml")
         .read_text()
-        .replace("examples/user_plant.py", "raising.py")
+        .replace('"user_plant.py"', '"raising.py"')
     )
     Path("spec.toml").write_text(RAISING_SPEC.format(scenario="raising.toml"))
     campaign = load_campaign("spec.toml")

@@ -1,7 +1,7 @@
 """Plants written by the user in a Python module, named by a scenario (``plant.kind = "python"``).
 
-A scenario names a module, as the path of a ``.py`` file (relative to the working directory)
-or as an importable module name, and then either
+A scenario names a module, as the path of a ``.py`` file (in a scenario file, relative to
+that file's folder) or as an importable module name, and then either
 
 - a ``factory``: a function returning an :class:`eltrack.Plant`, called with the scenario's
   ``options`` as keyword arguments (full control: any native state, any kernels); or
