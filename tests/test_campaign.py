@@ -666,9 +666,7 @@ def test_a_model_that_raises_is_a_row_of_its_own(tmp_path, monkeypatch):
     module.write_text(RAISING_MODULE)
     scenario = tmp_path / "raising.toml"
     scenario.write_text(
-        (ROOT / "examples/user_plant.toml")
-        .read_text()
-        .replace('"user_plant.py"', f'"{module}"')
+        (ROOT / "examples/user_plant.toml").read_text().replace('"user_plant.py"', f'"{module}"')
     )
     spec = tmp_path / "spec.toml"
     spec.write_text(RAISING_SPEC.format(scenario=scenario))
@@ -772,9 +770,7 @@ def test_a_user_module_is_named_absolutely_and_its_content_fixes_the_campaign(
     monkeypatch.syspath_prepend(str(tmp_path))
     Path("raising.py").write_text(RAISING_MODULE)
     Path("raising.toml").write_text(
-        (ROOT / "examples/user_plant.toml")
-        .read_text()
-        .replace('"user_plant.py"', '"raising.py"')
+        (ROOT / "examples/user_plant.toml").read_text().replace('"user_plant.py"', '"raising.py"')
     )
     Path("spec.toml").write_text(RAISING_SPEC.format(scenario="raising.toml"))
     campaign = load_campaign("spec.toml")

@@ -8,7 +8,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from ..controllers.registry import UnknownKindError, did_you_mean
+from ..controllers.registry import did_you_mean
 from ..plants.base import ModelUnavailableError
 
 __all__ = ["NotApplicableError", "ScenarioError", "format_error", "in_section"]
@@ -105,13 +105,8 @@ def format_error(
         what += f" (the kinds: {expected})" if expected else ""
         loc = loc or "kind"
     else:
-        error = first.get("ctx", {}).get("error")
         what = first["msg"].removeprefix("Value error, ")
-        if (
-            not isinstance(error, UnknownKindError)
-            and "input" in first
-            and not isinstance(first["input"], dict)
-        ):
+        if "input" in first and not isinstance(first["input"], dict):
             what += f" (got {first['input']!r})"
     extra = len(errors) - len(group)
     more = f" (and {extra} more problem{'s' if extra > 1 else ''})" if extra else ""
