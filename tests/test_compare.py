@@ -69,8 +69,10 @@ def test_controllers_are_the_law_its_ablations_and_the_baselines():
     for nothing in (",", "", " , "):
         with pytest.raises(ScenarioError, match="names no controller"):
             parse_controller_names(nothing)
-    with pytest.raises(ScenarioError, match="--controllers: unknown controller 'nope'"):
+    with pytest.raises(ScenarioError, match="--controllers: unknown controller 'nope' \\(known"):
         parse_controller_names("pid,nope")
+    with pytest.raises(ScenarioError, match="'ranb_no_pis'; did you mean 'ranb_no_psi'\\?"):
+        parse_controller_names("ranb_no_pis")
 
 
 def test_a_diverging_controller_is_a_row_with_its_status(comparison):
