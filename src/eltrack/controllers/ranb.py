@@ -5,7 +5,8 @@ solved exactly (notes §3); the adaptive laws (17)-(21) with their dead-zone |z2
 (notes §4: what the paper calls sigma-modification). Ioannou's σ-modification, the leakage
 -σ_L Γ (θ̂ - θ̂(0)) on every estimate, is a separate option (``leakage``, off by default).
 
-Controller state: ``[Ĉ1 (n*n, row-major), Ĉ2 (n*n), Ŵ (q), λ̂_τ, λ̂_d]``.
+Controller state: ``[Ĉ1 (n*n, row-major), Ĉ2 (n*n), Ŵ (q), λ̂_τ, λ̂_d]``; this and the
+parameter vector and scratch are laid out by :mod:`eltrack.controllers.ranb_params`.
 """
 
 from __future__ import annotations
