@@ -12,17 +12,17 @@ import pytest
 from typer.testing import CliRunner
 
 from eltrack.cli import app
-from eltrack.compare import (
+from eltrack.metrics import METRIC_NAMES
+from eltrack.nn.rbf import RBFNetwork
+from eltrack.scenario import ScenarioError, load_scenario
+from eltrack.studies.compare import (
     CONTROLLERS,
     compare,
     comparison_scenario,
     comparison_scenarios,
     parse_controller_names,
 )
-from eltrack.metrics import METRIC_NAMES
-from eltrack.nn.rbf import RBFNetwork
-from eltrack.scenario import ScenarioError, load_scenario
-from eltrack.sweep import THEOREM_COLUMNS, parse_values, sweep
+from eltrack.studies.sweep import THEOREM_COLUMNS, parse_values, sweep
 
 runner = CliRunner()
 SHORT = {"simulation.horizon": 2.0, "simulation.record_every": 1}
@@ -69,8 +69,10 @@ def test_controllers_are_the_law_its_ablations_and_the_baselines():
     for nothing in (",", "", " , "):
         with pytest.raises(ScenarioError, match="names no controller"):
             parse_controller_names(nothing)
-    with pytest.raises(ScenarioError, match="--controllers: unknown controller 'nope'"):
+    with pytest.raises(ScenarioError, match="--controllers: unknown controller 'nope' \\(known"):
         parse_controller_names("pid,nope")
+    with pytest.raises(ScenarioError, match="'ranb_no_pis'; did you mean 'ranb_no_psi'\\?"):
+        parse_controller_names("ranb_no_pis")
 
 
 def test_a_diverging_controller_is_a_row_with_its_status(comparison):
@@ -170,7 +172,7 @@ def test_a_prepared_comparison_is_not_prepared_again(monkeypatch):
     def unprepared(*args, **kwargs):
         raise AssertionError("prepared again")
 
-    monkeypatch.setattr("eltrack.compare.comparison_scenarios", unprepared)
+    monkeypatch.setattr("eltrack.studies.compare.comparison_scenarios", unprepared)
     again = compare(sc, names, prepared=prepared)
     assert [r.name for r in again.runs] == names
     assert again.rows() == direct.rows()
@@ -202,7 +204,7 @@ def test_a_model_that_fails_along_the_reference_makes_the_sliding_modes_rows(
         {"plant.module": str(module), "plant.gravity": "rail", "simulation.horizon": 1.0,
          "reference.amplitude": [0.5, 0.3]},
     )  # fmt: skip
-    from eltrack.compare import comparison_scenarios
+    from eltrack.studies.compare import comparison_scenarios
 
     _, _, built = comparison_scenarios(sc, ["pid", "sliding_mode_sat", "sliding_mode_sign"])
     for name in ("sliding_mode_sat", "sliding_mode_sign"):
@@ -235,15 +237,27 @@ def test_a_wrong_baseline_value_is_bad_input_before_any_run(override, controller
         compare(sc, ["ranb", controller], progress=lambda *a: pytest.fail("a run started"))
 
 
-def test_a_narrow_terminal_gets_the_table_without_the_per_actuator_columns(comparison):
+def test_the_terminal_table_shows_the_chattering_index_beside_accuracy(comparison):
+    # At every width the chattering index sits next to the accuracy columns, with each run's
+    # own value: sign switching's small error comes with a force that switches, on screen.
+    from eltrack.tables import format_value
+
     def headers(table):
         return [str(c.header) for c in table.columns]
 
-    assert "tv_tau_per_s" in headers(comparison.table(200))
-    assert "tv_tau_per_s" in headers(comparison.table())
-    narrow = headers(comparison.table(80))
-    assert "tv_tau_per_s" not in narrow and "max_abs_tau_late" not in narrow
-    assert narrow[0] == "controller" and narrow[-1] == "status"
+    for width in (80, None, 200):
+        table = comparison.table(width)
+        names = headers(table)
+        at = names.index("tv_tau_per_s")
+        assert names[at - 1] == "max_z1_all" and names[0] == "controller"
+        assert names[-1] == "status"
+        cells = list(table.columns[at]._cells)
+        assert cells == [format_value(run.metrics["tv_tau_per_s"], 3) for run in comparison.runs]
+    tv = {run.name: sum(run.metrics["tv_tau_per_s"] or [0.0]) for run in comparison.runs}
+    assert tv["sliding_mode_sign"] > 10 * tv["ranb"]  # the column tells the switching law apart
+    # Below 160 columns the per-actuator steady-state peak is left to comparison.md.
+    assert "max_abs_tau_late" in headers(comparison.table(200))
+    assert "max_abs_tau_late" not in headers(comparison.table(80))
 
 
 def test_the_terminal_table_keeps_names_whole_on_a_narrow_terminal():
@@ -386,9 +400,9 @@ def test_cli_sweep(tmp_path):
 
 
 def test_unstated_baseline_gains_follow_the_rule_for_the_scenarios_own_gains(tmp_path):
-    from eltrack.compare import matched_baselines
     from eltrack.controllers.gain_rules import input_scale, matched_pid_gains
     from eltrack.controllers.sliding_mode import switching_gain_rule
+    from eltrack.studies.compare import matched_baselines
 
     paper = load_scenario("paper_usv").to_toml()
     text = paper.split("[baselines")[0]  # the paper's scenario without its baseline tables
@@ -445,7 +459,7 @@ def test_sweep_keeps_list_values_whole_and_names_its_steps(tmp_path):
 
 
 def test_a_chattering_law_is_told_from_the_others_by_its_total_variation():
-    from eltrack.compare import _chattering
+    from eltrack.studies.comparison import _chattering
 
     # The paper run's figures: the laws' forces vary at 0.3-0.4 N/s, the sign switching's at
     # thousands.

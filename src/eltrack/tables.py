@@ -1,6 +1,6 @@
 """Metric tables of several runs: one row per run, as CSV, Markdown or a rich table.
 
-Used by :mod:`eltrack.compare` (one row per controller) and :mod:`eltrack.sweep` (one row per
+Used by :mod:`eltrack.studies.compare` (one row per controller) and :mod:`eltrack.studies.sweep` (one row per
 parameter value). A per-component metric (``max_abs_tau`` and the like, notes §7) becomes one
 CSV column per component, ``<metric>_<component>``; Markdown and the terminal show it as one
 cell ``a / b / c`` so the tables stay readable.
