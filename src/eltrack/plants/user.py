@@ -1,7 +1,7 @@
 """Plants written by the user in a Python module, named by a scenario (``plant.kind = "python"``).
 
-A scenario names a module, as the path of a ``.py`` file (relative to the working directory)
-or as an importable module name, and then either
+A scenario names a module, as the path of a ``.py`` file or as an importable module name, and
+then either
 
 - a ``factory``: a function returning an :class:`eltrack.Plant`, called with the scenario's
   ``options`` as keyword arguments (full control: any native state, any kernels); or
@@ -10,7 +10,8 @@ or as an importable module name, and then either
   scenario's initial state, uncertainty factors and disturbance.
 
 A file is imported once per process and modification time, so building the same scenario
-again reuses the same functions, and with them the compiled closed loop.
+again reuses the same functions, and with them the compiled closed loop. Its folder is put on
+``sys.path`` first, as Python does for a script, so the file imports the modules beside it.
 """
 
 from __future__ import annotations
@@ -33,6 +34,10 @@ _LOADED: dict[tuple[str, int], ModuleType] = {}
 def load_user_module(spec: str) -> ModuleType:
     """Import a user's module from a ``.py`` path or an importable name.
 
+    A file is imported with its folder first on ``sys.path`` (and left there, for the
+    imports its functions make when called), so ``import helpers`` in it finds
+    ``helpers.py`` beside it, as when Python runs it as a script.
+
     Parameters
     ----------
     spec : str
@@ -43,37 +48,58 @@ def load_user_module(spec: str) -> ModuleType:
     ------
     ValueError
         The file does not exist, the module is not importable, or importing it raised; the
-        message says which.
+        message says which, and for a name not found, the folders searched.
     """
     if spec.endswith(".py") or "/" in spec or "\\" in spec:
-        path = Path(spec).expanduser().resolve()
-        if not path.is_file():
-            raise ValueError(f"module: file not found: {searched(spec)}")
-        key = (str(path), path.stat().st_mtime_ns)
-        module = _LOADED.get(key)
-        if module is not None:
-            return module
-        # A stable name per file: numba's on-disk cache keys compiled kernels on the module
-        # and the source, so the same file must import under the same name in every process.
-        digest = hashlib.sha256(str(path).encode()).hexdigest()[:12]
-        name = f"eltrack_user_{path.stem}_{digest}"
-        loader_spec = importlib.util.spec_from_file_location(name, path)
-        if loader_spec is None or loader_spec.loader is None:
-            raise ValueError(f"module: cannot import {spec} as Python")
-        module = importlib.util.module_from_spec(loader_spec)
-        sys.modules[name] = module
-        try:
-            loader_spec.loader.exec_module(module)
-        except Exception as exc:  # the user's module may raise anything while importing
-            sys.modules.pop(name, None)
-            raise ValueError(f"module: importing {spec} failed: "
-                             f"{type(exc).__name__}: {exc}") from exc  # fmt: skip
-        _LOADED[key] = module
-        return module
+        return _load_file(spec)
     try:
         return importlib.import_module(spec)
-    except ImportError as exc:
-        raise ValueError(f"module: cannot import {spec!r}: {exc}") from None
+    except ModuleNotFoundError as exc:
+        if exc.name is not None and (spec == exc.name or spec.startswith(f"{exc.name}.")):
+            raise ValueError(
+                f"module: no module named {spec!r}; searched {_search_path()} (a file is "
+                "named by its path, ending in .py)"
+            ) from None
+        raise ValueError(f"module: importing {spec!r} failed: {exc}") from None
+    except Exception as exc:  # the user's module may raise anything while importing
+        raise ValueError(f"module: importing {spec!r} failed: "
+                         f"{type(exc).__name__}: {exc}") from exc  # fmt: skip
+
+
+def _search_path() -> str:
+    # sys.path as Python reads it: "" is the working directory.
+    folders = [entry or f"the working directory ({Path.cwd()})" for entry in sys.path]
+    return ", ".join(folders)
+
+
+def _load_file(spec: str) -> ModuleType:
+    path = Path(spec).expanduser().resolve()
+    if not path.is_file():
+        raise ValueError(f"module: file not found: {searched(spec)}")
+    key = (str(path), path.stat().st_mtime_ns)
+    module = _LOADED.get(key)
+    if module is not None:
+        return module
+    # A stable name per file: numba's on-disk cache keys compiled kernels on the module
+    # and the source, so the same file must import under the same name in every process.
+    digest = hashlib.sha256(str(path).encode()).hexdigest()[:12]
+    name = f"eltrack_user_{path.stem}_{digest}"
+    loader_spec = importlib.util.spec_from_file_location(name, path)
+    if loader_spec is None or loader_spec.loader is None:
+        raise ValueError(f"module: cannot import {spec} as Python")
+    module = importlib.util.module_from_spec(loader_spec)
+    folder = str(path.parent)
+    if folder not in sys.path:
+        sys.path.insert(0, folder)
+    sys.modules[name] = module
+    try:
+        loader_spec.loader.exec_module(module)
+    except Exception as exc:  # the user's module may raise anything while importing
+        sys.modules.pop(name, None)
+        raise ValueError(f"module: importing {spec} failed: "
+                         f"{type(exc).__name__}: {exc}") from exc  # fmt: skip
+    _LOADED[key] = module
+    return module
 
 
 def user_function(module: ModuleType, name: str, key: str) -> Any:
