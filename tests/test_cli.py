@@ -156,12 +156,12 @@ def test_a_write_that_fails_ends_with_one_line_and_exit_1(tmp_path, monkeypatch)
     # A full disk, at the figures: the data files are whole, the command says what failed.
     import errno
 
-    import eltrack.plots
+    import eltrack.plots.paper
 
     def full(*args, **kwargs):
         raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(eltrack.plots, "save_figure", full)
+    monkeypatch.setattr(eltrack.plots.paper, "save_figure", full)
     out = tmp_path / "full"
     result = runner.invoke(app, ["run", "paper_usv", "--out", str(out),
                                  "--set", "simulation.horizon=0.5"])  # fmt: skip

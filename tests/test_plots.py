@@ -72,24 +72,106 @@ def test_figures_name_units_and_say_when_a_run_stopped(short_run, tmp_path):
     assert save_paper_figures(stopped.isel(time=[0]), tmp_path / "one") == []
 
 
-def test_fig5_draws_every_entry_up_to_three_coordinates_and_the_diagonal_beyond(short_run):
+def test_fig5_draws_each_entry_on_its_own_axis_with_its_unit(short_run):
     import xarray as xr
 
     from eltrack.plots import plot_C_hat
 
-    _, axes = plot_C_hat(short_run)
-    assert [len(ax.get_lines()) for ax in axes] == [9, 9]
+    ds = short_run
+    _, axes = plot_C_hat(ds)
+    # The ship: Ĉ1's 3 x 3 block at left, Ĉ2's at right, one curve per axis.
+    assert axes.shape == (3, 6) and all(len(ax.get_lines()) == 1 for ax in axes.flat)
+    for i in range(3):
+        for j in range(3):
+            np.testing.assert_array_equal(axes[i, j].get_lines()[0].get_ydata(),
+                                          ds.C1_hat.values[:, i, j])  # fmt: skip
+            np.testing.assert_array_equal(axes[i, 3 + j].get_lines()[0].get_ydata(),
+                                          ds.C2_hat.values[:, i, j])  # fmt: skip
+    # Ĉ1 in 1/s; Ĉ2[i, j] coordinate i's acceleration per unit of force j: m/s^2 per N is
+    # 1/kg, m/s^2 per N m (x against the yaw moment) 1/(kg m), rad/s^2 per N m 1/(kg m^2).
+    assert axes[1, 2].get_ylabel() == "Ĉ1[2,3] [1/s]"
+    assert axes[0, 3].get_ylabel() == "Ĉ2[1,1] [1/kg]"
+    assert axes[0, 5].get_ylabel() == "Ĉ2[1,3] [1/(kg m)]"
+    assert axes[2, 3].get_ylabel() == "Ĉ2[3,1] [1/(kg m)]"
+    assert axes[2, 5].get_ylabel() == "Ĉ2[3,3] [1/(kg m^2)]"
     t = np.linspace(0.0, 1.0, 5)
     four = xr.Dataset(
         {name: (("time", "row", "col"), np.random.default_rng(0).normal(size=(5, 4, 4)))
          for name in ("C1_hat", "C2_hat")},
         coords={"time": t},
     )  # fmt: skip
+    # Beyond three coordinates, the diagonals: one column per estimate.
     _, axes = plot_C_hat(four)
-    for ax, name in zip(axes, ("C1_hat", "C2_hat"), strict=True):
-        lines = ax.get_lines()
-        assert [line.get_label()[-5:] for line in lines] == [f"[{i},{i}]" for i in range(1, 5)]
-        np.testing.assert_array_equal(lines[2].get_ydata(), four[name].values[:, 2, 2])
+    assert axes.shape == (4, 2)
+    for col, name in enumerate(("C1_hat", "C2_hat")):
+        for i in range(4):
+            (line,) = axes[i, col].get_lines()
+            assert line.get_label().endswith(f"[{i + 1},{i + 1}]")
+            np.testing.assert_array_equal(line.get_ydata(), four[name].values[:, i, i])
+
+
+def test_every_axis_of_every_figure_states_its_unit(short_run):
+    import re
+
+    from eltrack.plots import PAPER_FIGURES
+
+    unit = re.compile(r"\[[^\]]+\]$")
+    for name, (draw, _) in PAPER_FIGURES.items():
+        _, axes = draw(short_run)
+        for ax in np.ravel(axes):
+            assert unit.search(ax.get_ylabel()), (name, ax.get_ylabel())
+            if ax.get_subplotspec().is_last_row():
+                assert unit.search(ax.get_xlabel()), (name, ax.get_xlabel())
+
+
+def test_the_estimates_units_follow_the_coordinates(short_run):
+    from eltrack.plots import estimate_units
+
+    ship = estimate_units(short_run)
+    # Ψ's bracket (eq. 16) is an acceleration: over x, y, psi one of m/s^2 and rad/s^2.
+    assert ship["lambda_d"] == ship["W_hat_norm"] == "m/s^2, rad/s^2"
+    assert ship["lambda_tau"] == "(m/s^2, rad/s^2) per (N, N m)"
+    arm = run_scenario(load_scenario("arm2", {"simulation.horizon": 0.01}))
+    units = estimate_units(arm)
+    assert units["lambda_d"] == "rad/s^2" and units["lambda_tau"] == "rad/s^2 per N m"
+    assert units["C2_hat[1,2]"] == "1/(kg m^2)"
+
+
+def test_fig4_shows_the_start_up_peak_and_the_steady_forces(short_run):
+    from eltrack.plots import plot_control
+
+    ds = short_run
+    _, axes = plot_control(ds)
+    assert axes.shape == (3, 2)
+    window = ds.time.values >= ds.attrs["late_start"]
+    for j in range(3):
+        force = ds.tau_actuator.isel(actuator=j).values
+        np.testing.assert_array_equal(axes[j, 0].get_lines()[0].get_ydata(), force)
+        # Right: the steady-state window alone, on a linear axis scaled to it.
+        right = axes[j, 1].get_lines()[0]
+        np.testing.assert_array_equal(right.get_xdata(), ds.time.values[window])
+        assert axes[j, 1].get_yscale() == "linear"
+        low, high = axes[j, 1].get_ylim()
+        assert low <= force[window].min() and force[window].max() <= high
+        assert high - low < 2 * (np.ptp(force[window]) + 1e-9)
+    # The surge force's 1123 N at t = 0 is over a hundred times its steady level: symmetric
+    # log at left. The sway force's peak is within its decade: linear.
+    surge = np.abs(ds.tau_actuator.isel(actuator=0).values)
+    assert surge.max() > 100 * np.median(surge[window])
+    assert axes[0, 0].get_yscale() == "symlog"
+    assert axes[1, 0].get_yscale() == "linear"
+
+
+def test_fig8_names_the_units_its_norms_mix(short_run):
+    from eltrack.plots import plot_tracking_error
+
+    (ax,) = plot_tracking_error(short_run)[1]
+    # (The unit on a line of its own where it is long.)
+    assert " ".join(ax.get_ylabel().split()) == "error norm [m, rad | m/s, rad/s]"
+    labels = [line.get_label() for line in ax.get_lines()]
+    assert labels[:2] == ["‖z1‖ [m, rad]", "‖z2‖ [m/s, rad/s]"]
+    z1 = np.linalg.norm(short_run.z1.values, axis=1)
+    np.testing.assert_array_equal(ax.get_lines()[0].get_ydata(), np.maximum(z1, 1e-12))
 
 
 def test_units_are_one_string_with_the_components_listed_beside(short_run, tmp_path):

@@ -1,7 +1,8 @@
-"""Figures of a result: the paper's Figs. 1-7 and the tracking-error plot, as PNG and SVG.
+"""The paper's Figs. 1-7 and the tracking-error plot of a result, as PNG and SVG.
 
 Each ``plot_*`` function takes a result Dataset and returns ``(figure, axes)`` for the user to
-adjust; :func:`save_figure` writes a figure in both formats, whole or not at all.
+adjust; :func:`save_paper_figures` draws those the result has into a folder. Every axis
+states its unit; a norm over components of several units names the units it mixes.
 """
 
 from __future__ import annotations
@@ -9,54 +10,48 @@ from __future__ import annotations
 import tomllib
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import xarray as xr
 
-from .atomic import atomic_path
-from .result import component_units
+from ..result import component_units
+from .base import (
+    label,
+    legend_outside,
+    remove_figure,
+    save_figure,
+    stop_note,
+    subplots,
+    thin,
+    units_text,
+)
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
 __all__ = [
     "PAPER_FIGURES",
-    "subplots",
-    "thin",
-    "plot_trajectory",
-    "plot_positions",
-    "plot_velocities",
-    "plot_control",
+    "estimate_units",
     "plot_C_hat",
+    "plot_control",
     "plot_lambda",
-    "plot_weight_norm",
+    "plot_positions",
     "plot_tracking_error",
-    "remove_figure",
-    "save_figure",
+    "plot_trajectory",
+    "plot_velocities",
+    "plot_weight_norm",
     "save_paper_figures",
-    "stop_note",
 ]
 
-
-def subplots(
-    nrows: int = 1,
-    ncols: int = 1,
-    figsize: tuple[float, float] = (7.0, 4.0),
-    constrained_layout: bool = True,
-    **kwargs: Any,
-) -> tuple[Figure, Any]:
-    """A figure and its axes, made without pyplot.
-
-    eltrack never touches pyplot's global state or the user's backend: its figures are plain
-    ``Figure`` objects that save themselves (PNG through Agg, SVG through the SVG backend).
-    """
-    # Imported here, not with the module: a process that only simulates (a campaign worker,
-    # the batch API) then never loads matplotlib (0.4 s).
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize, layout="constrained" if constrained_layout else None)
-    return fig, fig.subplots(nrows, ncols, **kwargs)
+# The unit of Ĉ2[i, j], coordinate i's acceleration per unit of force j (Ĉ2 estimates the
+# inverse inertia, eq. 18; N = kg m/s^2 and rad is 1), for the SI units eltrack's plants use.
+_INVERSE_INERTIA_UNITS = {
+    ("m", "N"): "1/kg",
+    ("m", "N m"): "1/(kg m)",
+    ("rad", "N"): "1/(kg m)",
+    ("rad", "N m"): "1/(kg m^2)",
+}
 
 
 def _sigma(ds: xr.Dataset) -> float | None:
@@ -64,6 +59,48 @@ def _sigma(ds: xr.Dataset) -> float | None:
     if not text:
         return None
     return tomllib.loads(str(text)).get("controller", {}).get("sigma")
+
+
+def _coordinate_units(ds: xr.Dataset, n: int) -> list[str]:
+    return component_units(ds.p, n) if "p" in ds else [""] * n
+
+
+def _force_units(ds: xr.Dataset, n: int) -> list[str]:
+    # The generalized force conjugate to each coordinate (N along a length, N m about an
+    # angle), as the result states it for `tau`.
+    return component_units(ds.tau, n) if "tau" in ds else [""] * n
+
+
+def estimate_units(ds: xr.Dataset) -> dict[str, str]:
+    """The units of the paper law's estimates in ``ds``, as its figures label them.
+
+    ``Ĉ1`` is in 1/s (it multiplies a velocity into an acceleration, eq. 16);
+    ``Ĉ2[i,j]`` is coordinate i's acceleration per unit of force j (the inverse inertia,
+    eq. 18), keyed ``"C2_hat[i,j]"`` (from 1); ``λ̂_d`` and ``‖Ŵ‖`` are accelerations and
+    ``λ̂_τ`` an acceleration per unit of force (their terms of Ψ's bracket, eq. 16, add to the
+    accelerations of the law). Over coordinates of several units an acceleration is a mixed
+    one, and the text names the units it mixes (``"m/s^2, rad/s^2"`` for a ship). Empty
+    strings where the result does not state the coordinates' units.
+    """
+    n = ds.sizes.get("coord", ds["C2_hat"].shape[1] if "C2_hat" in ds else 0)
+    coord = _coordinate_units(ds, n)
+    force = _force_units(ds, n)
+    accel = units_text([f"{u}/s^2" for u in coord if u])
+    forces = units_text(force)
+    per = f"{accel} per {forces}" if "," not in accel + forces else f"({accel}) per ({forces})"
+    out = {
+        "C1_hat": str(ds["C1_hat"].attrs.get("units", "1/s")) if "C1_hat" in ds else "1/s",
+        "lambda_d": accel,
+        "W_hat_norm": accel,
+        "lambda_tau": per if accel and forces else "",
+    }
+    for i in range(n):
+        for j in range(n):
+            unit = _INVERSE_INERTIA_UNITS.get((coord[i], force[j]))
+            if unit is None:
+                unit = f"{coord[i]}/s^2 per {force[j]}" if coord[i] and force[j] else ""
+            out[f"C2_hat[{i + 1},{j + 1}]"] = unit
+    return out
 
 
 def plot_trajectory(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
@@ -79,12 +116,12 @@ def plot_trajectory(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
         c1 = str(ds.coord.values[1])
         x, y = ds.p.sel(coord=c0), ds.p.sel(coord=c1)
         xd, yd = ds.p_d.sel(coord=c0), ds.p_d.sel(coord=c1)
-        labels = (f"{c0} [{units[0]}]", f"{c1} [{units[1]}]")
+        labels = (label(c0, units[0]), label(c1, units[1]))
     else:
         x, y = ds.p.sel(coord=c0), ds.v.sel(coord=c0)
         xd, yd = ds.p_d.sel(coord=c0), ds.p_d_dot.sel(coord=c0)
         rate = component_units(ds.v, 1)[0]
-        labels = (f"{c0} [{units[0]}]", f"d{c0}/dt [{rate}]")
+        labels = (label(c0, units[0]), label(f"d{c0}/dt", rate))
     ax.plot(xd, yd, "--", color="0.3", lw=1.5, label="reference")
     ax.plot(x, y, color="C0", lw=1.2, label="actual")
     ax.plot(x[0], y[0], "o", color="C3", label="start")
@@ -98,15 +135,6 @@ def plot_trajectory(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     return fig, np.array([ax])
 
 
-def _label(name: str, unit: str) -> str:
-    return f"{name} [{unit}]" if unit else name
-
-
-def _legend_outside(ax: Any, **kwargs: Any) -> None:
-    # Beside the axes, not on them: a legend inside covers some curve on some plant.
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, **kwargs)
-
-
 def _rows(ds: xr.Dataset, actual: str, desired: str | None, title: str, rate: bool = False):
     coords = [str(c) for c in ds.coord.values]
     units = component_units(ds[actual], len(coords))
@@ -118,8 +146,8 @@ def _rows(ds: xr.Dataset, actual: str, desired: str | None, title: str, rate: bo
         if desired is not None:
             ax.plot(ds.time, ds[desired].sel(coord=c), "--", color="0.3", label="reference")
         ax.plot(ds.time, ds[actual].sel(coord=c), color="C0", lw=1.0, label="actual")
-        ax.set_ylabel(_label(f"d{c}/dt" if rate else c, u))
-    _legend_outside(axes[0])
+        ax.set_ylabel(label(f"d{c}/dt" if rate else c, u))
+    legend_outside(axes[0])
     axes[0].set_title(title)
     axes[-1].set_xlabel("time [s]")
     return fig, axes
@@ -156,13 +184,13 @@ def plot_velocities(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
         ax = axes[i, 0]
         ax.plot(ds.time, ds.p_d_dot.sel(coord=c), "--", color="0.3", label="reference")
         ax.plot(ds.time, ds.v.sel(coord=c), color="C0", lw=1.0, label="actual (earth frame)")
-        ax.set_ylabel(_label(f"d{c}/dt", v_units[i]))
+        ax.set_ylabel(label(f"d{c}/dt", v_units[i]))
         ax = axes[i, 1]
         ax.plot(ds.time, nu_d[:, i], "--", color="0.3", label="reference")
         ax.plot(
             ds.time, ds.nu.isel(nu_component=i), color="C1", lw=1.0, label="actual (body frame)"
         )
-        ax.set_ylabel(_label(comps[i], nu_units[i]))
+        ax.set_ylabel(label(comps[i], nu_units[i]))
     axes[0, 0].set_title("Earth-frame velocity (controller coordinates)")
     axes[0, 1].set_title("Body-frame velocity")
     # One legend for both columns, their two colours: beside the right one.
@@ -176,73 +204,140 @@ def plot_velocities(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     return fig, axes
 
 
+def _steady_window(ds: xr.Dataset) -> np.ndarray:
+    # The metrics' steady-state window where the result states it, else the last half.
+    t = ds.time.values
+    start = float(ds.attrs.get("late_start", 0.5 * (t[0] + t[-1]) if t.size else 0.0))
+    return t >= start
+
+
+def _symlog_pad(value: float, band: float) -> float:
+    # A margin that looks alike on both parts of a symmetric log axis: a tenth of the band
+    # inside it, a third of a decade beyond.
+    if abs(value) <= band:
+        return value + np.copysign(0.1 * band, value)
+    return value * 10.0**0.3
+
+
 def plot_control(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
-    """Fig. 4: the applied actuator forces (body frame for a ship)."""
+    """Fig. 4: the applied actuator forces (body frame for a ship).
+
+    Left, the whole run; right, the metrics' steady-state window on a linear axis of its own.
+    A force whose peak is more than ten times the decade above its steady level (the median
+    magnitude in the window) is drawn at left on a symmetric log axis, linear up to that
+    decade (shaded): the paper run's 1123 N at t = 0 hides nothing of the forces of a few
+    newtons after it. Returns the axes as an array of one row per actuator, two columns.
+    """
     names = [str(a) for a in ds.actuator.values]
     units = component_units(ds.tau_actuator, len(names))
     fig, axes = subplots(
-        len(names), 1, figsize=(7, 1.9 * len(names) + 0.6), sharex=True, constrained_layout=True
-    )
-    axes = np.atleast_1d(axes)
-    for ax, a, u in zip(axes, names, units, strict=False):
-        ax.plot(ds.time, ds.tau_actuator.sel(actuator=a), color="C2", lw=1.0)
-        ax.set_ylabel(f"{a} [{u}]")
-    axes[0].set_title("Control inputs")
-    axes[-1].set_xlabel("time [s]")
+        len(names), 2, figsize=(11, 1.9 * len(names) + 0.6), sharex="col", squeeze=False,
+        constrained_layout=True,
+    )  # fmt: skip
+    window = _steady_window(ds)
+    time = ds.time.values
+    logged = False
+    for row, a, u in zip(axes, names, units, strict=False):
+        force = ds.tau_actuator.sel(actuator=a).values
+        row[0].plot(time, force, color="C2", lw=1.0)
+        row[1].plot(time[window], force[window], color="C2", lw=1.0)
+        for ax in row:
+            ax.set_ylabel(label(a, u))
+        steady = np.abs(force[window][np.isfinite(force[window])])
+        finite = np.abs(force[np.isfinite(force)])
+        if steady.size and finite.size:
+            band = 10.0 ** np.ceil(np.log10(max(float(np.median(steady)), 1e-3)))
+            if float(finite.max()) > 10.0 * band:
+                row[0].set_yscale("symlog", linthresh=band)
+                row[0].axhspan(-band, band, color="0.93", zorder=0)
+                # The axis spans the force, not the empty side of the band around 0.
+                low, high = float(np.nanmin(force)), float(np.nanmax(force))
+                row[0].set_ylim(_symlog_pad(low, band), _symlog_pad(high, band))
+                logged = True
+    what = " (shaded: linear band; beyond it, symmetric log)" if logged else ""
+    axes[0, 0].set_title(f"Control inputs, whole run{what}", fontsize=9)
+    start = float(time[window][0]) if window.any() else float(time[-1])
+    axes[0, 1].set_title(f"steady-state window (t >= {start:g} s)", fontsize=9)
+    axes[-1, 0].set_xlabel("time [s]")
+    axes[-1, 1].set_xlabel("time [s]")
     return fig, axes
 
 
 def plot_C_hat(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
-    """Fig. 5: every entry of Ĉ1 and Ĉ2 (their diagonals beyond three coordinates)."""
-    fig, axes = subplots(2, 1, figsize=(7, 5.5), sharex=True, constrained_layout=True)
+    """Fig. 5: the estimates Ĉ1 and Ĉ2, one small axis per entry, each with its unit.
+
+    Up to three coordinates (the paper's ship) every entry: the left n x n block is Ĉ1, the
+    right one Ĉ2, so an entry is read at its place in the matrix. Beyond, the diagonals
+    (the data files have every entry). Returns the axes as an array of n rows.
+    """
     n = ds["C1_hat"].shape[1]
-    # Every entry up to 3 coordinates (the paper's ship); beyond, n² curves cannot be told
-    # apart, and the diagonal is drawn (the data files have every entry).
-    entries = [(i, j) for i in range(n) for j in range(n)] if n <= 3 else [(i, i) for i in range(n)]
-    for ax, name, label in ((axes[0], "C1_hat", "Ĉ1"), (axes[1], "C2_hat", "Ĉ2")):
+    units = estimate_units(ds)
+    full = n <= 3
+    cols = 2 * n if full else 2
+    fig, axes = subplots(
+        n, cols, figsize=(2.3 * cols + 0.6, 1.6 * n + 0.9), sharex=True, squeeze=False,
+        constrained_layout=True,
+    )  # fmt: skip
+    for block, (name, symbol) in enumerate((("C1_hat", "Ĉ1"), ("C2_hat", "Ĉ2"))):
         arr = ds[name].values
-        for i, j in entries:
-            ax.plot(ds.time, arr[:, i, j], lw=1.0, label=f"{label}[{i + 1},{j + 1}]")
-        ax.set_ylabel(label)
-        _legend_outside(ax, ncol=1, fontsize=7)
-    what = "" if n <= 3 else ", diagonal entries"
-    axes[0].set_title(f"Adaptive parameters Ĉ1, Ĉ2{what}")
-    axes[-1].set_xlabel("time [s]")
+        color = f"C{block}"
+        for i in range(n):
+            for j in range(n) if full else (i,):
+                ax = axes[i, block * n + j if full else block]
+                ax.plot(ds.time, arr[:, i, j], color=color, lw=1.0,
+                        label=f"{symbol}[{i + 1},{j + 1}]")  # fmt: skip
+                unit = units["C1_hat"] if block == 0 else units[f"C2_hat[{i + 1},{j + 1}]"]
+                ax.set_ylabel(label(f"{symbol}[{i + 1},{j + 1}]", unit), fontsize=8)
+                ax.tick_params(labelsize=7)
+                ax.yaxis.get_offset_text().set_fontsize(7)
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]", fontsize=8)
+    what = "every entry (left Ĉ1, right Ĉ2)" if full else "diagonal entries (left Ĉ1, right Ĉ2)"
+    fig.suptitle(f"Adaptive parameters: {what}", fontsize=10)
     return fig, axes
 
 
 def plot_lambda(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
-    """Fig. 6: the robust gains λ̂_τ and λ̂_d."""
+    """Fig. 6: the robust gains λ̂_τ and λ̂_d (eqs. 20, 21), in their units."""
+    units = estimate_units(ds)
     fig, axes = subplots(2, 1, figsize=(7, 4.5), sharex=True, constrained_layout=True)
     axes[0].plot(ds.time, ds.lambda_tau, color="C4")
-    axes[0].set_ylabel("λ̂_τ")
+    axes[0].set_ylabel(label("λ̂_τ", units["lambda_tau"]))
     axes[1].plot(ds.time, ds.lambda_d, color="C5")
-    axes[1].set_ylabel("λ̂_d")
+    axes[1].set_ylabel(label("λ̂_d", units["lambda_d"]))
     axes[0].set_title("Robust adaptive gains")
     axes[-1].set_xlabel("time [s]")
     return fig, axes
 
 
 def plot_weight_norm(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
-    """Fig. 7: the norm of the network weight estimate ‖Ŵ‖."""
+    """Fig. 7: the norm of the network weight estimate ‖Ŵ‖ (eq. 19), in its unit."""
     fig, ax = subplots(figsize=(7, 3.0), constrained_layout=True)
     ax.plot(ds.time, np.linalg.norm(ds.W_hat.values, axis=1), color="C6")
-    ax.set_ylabel("‖Ŵ‖")
+    ax.set_ylabel(label("‖Ŵ‖", estimate_units(ds)["W_hat_norm"]))
     ax.set_xlabel("time [s]")
     ax.set_title("Neural-network weight norm")
     return fig, np.array([ax])
 
 
 def plot_tracking_error(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
-    """Fig. 8: |z1| and |z2| on a log scale, with the dead-zone width σ marked."""
+    """Fig. 8: ‖z1‖ and ‖z2‖ on a log scale, with the dead-zone width σ marked.
+
+    Each is the Euclidean norm over every coordinate: for a ship it adds metres and
+    radians (‖z1‖) and their rates (‖z2‖), as the paper's law does; the axis names the
+    units it mixes (docs/metrics.md gives the per-unit figures).
+    """
     fig, ax = subplots(figsize=(7, 3.5), constrained_layout=True)
     floor = 1e-12
+    n = ds.sizes["coord"]
+    unit = {z: units_text(component_units(ds[z], n)) for z in ("z1", "z2")}
     norms = [np.linalg.norm(ds[z].values, axis=1) for z in ("z1", "z2")]
-    for label, norm in zip(("|z1|", "|z2|"), norms, strict=True):
-        ax.semilogy(ds.time, np.maximum(norm, floor), label=label)
+    for z, norm in zip(("z1", "z2"), norms, strict=True):
+        ax.semilogy(ds.time, np.maximum(norm, floor), label=label(f"‖{z}‖", unit[z]))
     sigma = _sigma(ds)
     if sigma is not None:
-        ax.axhline(sigma, color="k", ls=":", label=f"σ = {sigma:g}")
+        # The dead zone of the adaptive laws is on ‖z2‖: σ is in z2's units.
+        ax.axhline(sigma, color="k", ls=":", label=label(f"σ = {sigma:g}", unit["z2"]))
     # The scale of what the errors do: z1(0) = 0 on the reference would put the floor in
     # and leave the errors a few decades at the top.
     shown = np.concatenate(norms)
@@ -251,9 +346,9 @@ def plot_tracking_error(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
         top = max(float(shown.max()), sigma or 0.0)
         ax.set_ylim(0.3 * float(shown.min()), 3.0 * top)
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("error norm")
-    _legend_outside(ax)
-    ax.set_title("Tracking errors")
+    ax.set_ylabel(label("error norm", " | ".join(u for u in unit.values() if u)))
+    legend_outside(ax)
+    ax.set_title("Tracking errors (norms over components of mixed units)")
     return fig, np.array([ax])
 
 
@@ -267,49 +362,7 @@ PAPER_FIGURES: dict[str, tuple[Callable, tuple[str, ...]]] = {
     "fig7_weight_norm": (plot_weight_norm, ("W_hat",)),
     "fig8_tracking_error": (plot_tracking_error, ()),
 }
-
-
-def save_figure(
-    fig: Figure, folder: str | Path, name: str, formats: tuple[str, ...] = ("png", "svg")
-) -> list[Path]:
-    """Write ``fig`` as ``folder/name.<format>`` for each format, each whole or not at all."""
-    paths = []
-    for fmt in formats:
-        path = Path(folder) / f"{name}.{fmt}"
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format=fmt, dpi=130)
-        paths.append(path)
-        # The layout found for the first format holds for the others: solving it again took
-        # a third of the figures' time.
-        fig.set_layout_engine("none")
-    return paths
-
-
-def remove_figure(folder: str | Path, name: str, formats: tuple[str, ...] = ("png", "svg")) -> None:
-    """Remove ``folder/name.<format>``: a figure this result does not have must not be left
-    from an earlier one in the same folder, beside files that do not match it."""
-    for fmt in formats:
-        (Path(folder) / f"{name}.{fmt}").unlink(missing_ok=True)
-
-
-def thin(ds: xr.Dataset, max_points: int = 10_001) -> xr.Dataset:
-    """Every k-th sample, k chosen so that at most ``max_points`` remain, the last one kept.
-
-    Figures of a full 1 ms series would put 100 001 points in every SVG curve; the data
-    files keep every sample, the figures draw a thinned copy.
-    """
-    n = ds.sizes.get("time", 0)
-    if n <= max_points:
-        return ds
-    stride = -(-(n - 1) // (max_points - 1))
-    index = np.unique(np.append(np.arange(0, n, stride), n - 1))
-    return ds.isel(time=index)
-
-
-def stop_note(ds: xr.Dataset) -> str | None:
-    """``"run stopped at t = ...: why"`` for a run that stopped early, else None."""
-    status = str(ds.attrs.get("status", "ok"))
-    return None if status == "ok" else f"run {status}"
+"""Each figure's drawing function and the variables it needs, by file name."""
 
 
 def save_paper_figures(
@@ -317,9 +370,9 @@ def save_paper_figures(
 ) -> list[Path]:
     """All figures whose variables the result has (a baseline has no Ĉ, Ŵ, λ̂).
 
-    Drawn from :func:`thin` of the result: at most 10 001 samples per curve. ``names``
-    restricts them to those of :data:`PAPER_FIGURES` named. A figure the result cannot have
-    is removed from ``folder`` if an earlier run left it there.
+    Drawn from :func:`~eltrack.plots.thin` of the result: at most 10 001 samples per curve.
+    ``names`` restricts them to those of :data:`PAPER_FIGURES` named. A figure the result
+    cannot have is removed from ``folder`` if an earlier run left it there.
     """
     if isinstance(names, str):
         names = (names,)
