@@ -48,6 +48,11 @@ def test_reproduce_writes_every_file(tmp_path):
     for key in (*METRIC_NAMES, "status", "n_steps", "sim_wall_s"):
         assert key in metrics, key
     assert metrics["status"] == "ok" and metrics["n_steps"] == 100_000
+    # The paper's mixed ‖z1‖ (2.5 mm and mrad together) and its parts as docs/metrics.md
+    # states them: 2.0 mm of position, 1.5 mrad of heading.
+    assert round(metrics["rms_z1"], 4) == 0.0025
+    assert round(metrics["rms_z1_position"], 4) == 0.0020
+    assert round(metrics["rms_z1_heading"], 4) == 0.0015
     ds = load_dataset(out / "results.nc")
     for var in (
         "eta",

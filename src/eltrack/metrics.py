@@ -1,14 +1,19 @@
-"""The metrics of notes §7, read from the accumulators the kernel fills at every step.
+"""The metrics of a run (defined in docs/metrics.md), from the accumulators the kernel fills.
 
 The kernel folds every sample (not only the recorded ones) into a small accumulator array
 (:func:`eltrack.sim.closed_loop.accumulate`); this module turns those sums into the named
 metrics, so a decimated series never biases the chattering index or the RMS.
+
+``rms_z1`` is the paper's ‖z1‖, a norm over every coordinate whatever its unit (metres and
+radians for a ship). Beside it, :func:`compute_metrics` gives the RMS of each unit's
+components (``rms_z1_position`` in m, ``rms_z1_heading`` in rad), from the recorded series.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +22,7 @@ import xarray as xr
 
 from .atomic import atomic_path
 from .controllers.base import MONITORS
+from .result import component_units
 from .sim.closed_loop import (
     ACC_HAS_PREV,
     ACC_HEADER,
@@ -30,8 +36,10 @@ from .sim.closed_loop import (
 
 __all__ = [
     "METRIC_NAMES",
+    "UNIT_GROUPS",
     "compute_metrics",
     "metrics_from_accumulators",
+    "rms_z1_by_unit",
     "run_metrics",
     "write_json",
 ]
@@ -56,6 +64,13 @@ METRIC_NAMES = (
     "adapting_fraction",
     "loop_gain_max",
 )
+"""The metrics of every run, from the kernel's accumulators (a batch's and a campaign's too)."""
+
+UNIT_GROUPS = {"m": "position", "rad": "heading"}
+"""The name of the per-unit RMS of z1 by the unit of its components: ``rms_z1_position``
+over the coordinates in metres (a ship's x, y), ``rms_z1_heading`` over those in radians (a
+ship's heading; every joint angle of an arm). A coordinate of another unit ``u`` gives
+``rms_z1_<u>``."""
 
 
 def _finite_or_none(x: float) -> float | None:
@@ -71,7 +86,7 @@ def metrics_from_accumulators(
     dt: float,
     requested_late_start: float | None = None,
 ) -> dict[str, Any]:
-    """Named metrics (notes §7) from a kernel accumulator array.
+    """Named metrics (docs/metrics.md) from a kernel accumulator array.
 
     Parameters
     ----------
@@ -87,7 +102,7 @@ def metrics_from_accumulators(
         Step size (the window of the total variation spans its samples).
     requested_late_start : float, optional
         The window start the scenario asked for; when the run was too short for it, the
-        window is the last half of the run (notes §7) and the metrics say so.
+        window is the last half of the run and the metrics say so.
 
     Returns
     -------
@@ -164,13 +179,46 @@ def run_metrics(run: Any) -> dict[str, Any]:
     )
 
 
+def _group_name(unit: str) -> str:
+    if unit in UNIT_GROUPS:
+        return UNIT_GROUPS[unit]
+    return re.sub(r"\W+", "_", unit).strip("_") or "unitless"
+
+
+def rms_z1_by_unit(ds: xr.Dataset) -> dict[str, float | None]:
+    """The RMS of z1 over the steady-state window, per unit of its components.
+
+    ``rms_z1_<group>`` (:data:`UNIT_GROUPS`) is ``sqrt(mean_k sum_i z1_i(t_k)^2)`` over the
+    coordinates ``i`` in that unit and the recorded samples ``t_k`` of the window, in that
+    unit. With every step recorded (``record_every = 1``, the paper's scenario) those are
+    the samples ``rms_z1`` sums, and the squares of the groups add up to ``rms_z1``'s;
+    a decimated series gives the RMS of its samples. ``None`` with no sample in the window.
+    """
+    n = ds.sizes["coord"]
+    units = component_units(ds["z1"], n)
+    time = ds["time"].values
+    window = (time >= float(ds.attrs["late_start"])) & (time <= float(ds.attrs["stop_time"]))
+    z1 = np.asarray(ds["z1"].values)[window]
+    out: dict[str, float | None] = {}
+    for unit in dict.fromkeys(units):
+        columns = [i for i, u in enumerate(units) if u == unit]
+        key = f"rms_z1_{_group_name(unit)}"
+        if not window.any():
+            out[key] = None
+            continue
+        out[key] = _finite_or_none(np.sqrt(np.mean(np.sum(z1[:, columns] ** 2, axis=1))))
+    return out
+
+
 def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
     """Metrics of a result Dataset, plus ``status``, ``n_steps`` and ``sim_wall_s``.
 
     The metrics are those of the whole run, from sums the kernel accumulates over every RK4
-    step (notes §7; the stored samples are decimated), which the Dataset carries in its
-    attributes: they are not recomputed from the Dataset's variables, so a Dataset whose
-    variables were changed still gives its run's metrics.
+    step (docs/metrics.md; the stored samples may be decimated), which the Dataset carries
+    in its attributes: they are not recomputed from the Dataset's variables, so a Dataset
+    whose variables were changed still gives its run's metrics. The exception is the
+    per-unit RMS of z1 (:func:`rms_z1_by_unit`), placed after ``rms_z1``, which is computed
+    from the recorded ``z1``.
 
     Raises
     ------
@@ -200,6 +248,11 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
         float(attrs["dt"]),
         float(attrs.get("late_start_requested", attrs["late_start"])),
     )
+    if "z1" in ds and "coord" in ds.sizes:
+        # After rms_z1, which they split by unit.
+        at = list(metrics).index("rms_z1") + 1
+        items = list(metrics.items())
+        metrics = dict([*items[:at], *rms_z1_by_unit(ds).items(), *items[at:]])
     metrics["status"] = str(attrs["status"])
     metrics["n_steps"] = int(attrs["n_steps"])
     metrics["sim_wall_s"] = float(attrs["sim_wall_s"])

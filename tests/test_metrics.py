@@ -1,0 +1,63 @@
+"""The per-unit RMS of z1 beside the paper's mixed ‖z1‖ metric."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eltrack import compute_metrics, load_scenario, run_scenario
+from eltrack.metrics import rms_z1_by_unit
+
+
+@pytest.fixture(scope="module")
+def ship_run():
+    # Every step recorded: the per-unit figures use the samples the kernel's sums saw.
+    return run_scenario(load_scenario("paper_usv", {"simulation.horizon": 1.0}))
+
+
+def _window(ds):
+    return ds.time.values >= ds.attrs["late_start"]
+
+
+def test_the_ship_s_rms_splits_into_metres_and_radians(ship_run):
+    ds = ship_run
+    metrics = compute_metrics(ds)
+    z1 = ds.z1.values[_window(ds)]
+    # Independently, from the series: x and y in metres, psi in radians.
+    position = np.sqrt(np.mean(z1[:, 0] ** 2 + z1[:, 1] ** 2))
+    heading = np.sqrt(np.mean(z1[:, 2] ** 2))
+    # Summed in another order than numpy's: equal to rounding, not bitwise.
+    assert metrics["rms_z1_position"] == pytest.approx(position, rel=1e-12)
+    assert metrics["rms_z1_heading"] == pytest.approx(heading, rel=1e-12)
+    # The kernel's mixed norm, accumulated over every step, is the two groups together.
+    assert np.hypot(position, heading) == pytest.approx(metrics["rms_z1"], rel=1e-12)
+    # Listed right after the metric they split (the terminal table reads them together).
+    assert list(metrics)[:3] == ["rms_z1", "rms_z1_position", "rms_z1_heading"]
+
+
+def test_an_arm_s_joint_angles_are_one_group_in_radians():
+    overrides = {"simulation.horizon": 0.01, "simulation.record_every": 1}
+    metrics = compute_metrics(run_scenario(load_scenario("arm2", overrides)))
+    assert "rms_z1_position" not in metrics
+    assert metrics["rms_z1_heading"] == pytest.approx(metrics["rms_z1"], rel=1e-12)
+
+
+def test_a_decimated_series_gives_the_rms_of_its_recorded_samples(ship_run):
+    ds = ship_run.isel(time=slice(None, None, 10))
+    z1 = ds.z1.values[_window(ds)]
+    got = rms_z1_by_unit(ds)
+    assert got["rms_z1_heading"] == pytest.approx(np.sqrt(np.mean(z1[:, 2] ** 2)), rel=1e-12)
+    assert len(z1) == int(np.sum(_window(ship_run)) // 10) + 1
+
+
+def test_a_window_without_samples_gives_none(ship_run):
+    ds = ship_run.copy()
+    ds.attrs = {**ds.attrs, "late_start": 2.0}
+    assert rms_z1_by_unit(ds) == {"rms_z1_position": None, "rms_z1_heading": None}
+
+
+def test_a_unit_outside_the_table_names_its_own_group(ship_run):
+    ds = ship_run.copy()
+    ds["z1"] = ds.z1.copy()
+    ds.z1.attrs = {**ds.z1.attrs, "component_units": ["m", "m", "deg"]}
+    assert list(rms_z1_by_unit(ds)) == ["rms_z1_position", "rms_z1_deg"]
