@@ -112,6 +112,71 @@ def test_run_with_overrides_and_scenarios_listing(tmp_path):
     assert "sigma = 0.2" in load_dataset(out / "results.nc").attrs["scenario"]
 
 
+def test_a_result_file_runs_its_scenario_again_bit_for_bit(tmp_path):
+    import numpy as np
+
+    first = tmp_path / "first"
+    args = ["--set", "simulation.horizon=0.5", "--set", "controller.sigma=0.2"]
+    result = runner.invoke(app, ["run", "paper_usv", "--out", str(first), *args])
+    assert result.exit_code == 0, _text(result)
+    again = tmp_path / "again"
+    result = runner.invoke(app, ["run", str(first / "results.nc"), "--out", str(again)])
+    assert result.exit_code == 0, _text(result)
+    old, new = load_dataset(first / "results.nc"), load_dataset(again / "results.nc")
+    assert set(old.data_vars) == set(new.data_vars)
+    # The same compiled kernel on the same machine: the same bits.
+    for name in old.variables:
+        np.testing.assert_array_equal(old[name].values, new[name].values, err_msg=name)
+    np.testing.assert_array_equal(old.attrs["accumulators"], new.attrs["accumulators"])
+    assert old.attrs["scenario"] == new.attrs["scenario"]
+    # --set applies on top of the result's scenario.
+    short = tmp_path / "short"
+    result = runner.invoke(app, ["run", str(first / "results.nc"), "--out", str(short),
+                                 "--set", "simulation.horizon=0.25"])  # fmt: skip
+    assert result.exit_code == 0, _text(result)
+    ds = load_dataset(short / "results.nc")
+    assert ds.attrs["n_steps"] == 250 and "sigma = 0.2" in ds.attrs["scenario"]
+
+
+def test_a_result_file_that_cannot_be_run_again_exits_2(tmp_path):
+    import xarray as xr
+
+    bare = tmp_path / "bare.nc"
+    xr.Dataset({"a": ("x", [1.0, 2.0])}).to_netcdf(bare, engine="h5netcdf")
+    result = runner.invoke(app, ["run", str(bare)])
+    assert result.exit_code == 2 and "carries no scenario" in _text(result)
+    text = tmp_path / "text.nc"
+    text.write_text("not NetCDF")
+    result = runner.invoke(app, ["run", str(text)])
+    assert result.exit_code == 2 and "not a result eltrack can read" in _text(result)
+    result = runner.invoke(app, ["run", str(tmp_path / "missing.nc")])
+    assert result.exit_code == 2 and "file not found" in _text(result)
+    assert "Traceback" not in _text(result)
+
+
+def test_an_unknown_scenario_name_suggests_the_closest_built_in():
+    result = runner.invoke(app, ["run", "paper_usvv"])
+    assert result.exit_code == 2
+    assert "did you mean 'paper_usv'?" in _text(result)
+    result = runner.invoke(app, ["compare", "usv_figure_8"])
+    assert result.exit_code == 2 and "did you mean 'usv_figure_eight'" in _text(result)
+    # Nothing close: the list of built-in names only.
+    result = runner.invoke(app, ["run", "zzzz"])
+    assert result.exit_code == 2 and "did you mean" not in _text(result)
+    assert "built-in: arm2, paper_usv" in _text(result)
+
+
+def test_version():
+    from importlib.metadata import version
+
+    import eltrack
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0
+    assert result.output.strip() == f"eltrack {eltrack.__version__}"
+    assert eltrack.__version__ == version("eltrack")  # the installed distribution's
+
+
 def test_a_run_with_overrides_does_not_replace_the_scenarios_own_folder(tmp_path, monkeypatch):
     from eltrack.cli import _default_folder
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import gc
 import hashlib
 import json
@@ -18,6 +19,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeRemainingColumn
 from rich.table import Table
+
+from . import __version__
 
 # The simulation's modules (numba, xarray) are imported by the commands that use them: the
 # command line starts in 0.2 s, and ``campaign`` starts its workers' fork server before
@@ -37,7 +40,12 @@ err_console = Console(stderr=True)
 EXIT_BAD_INPUT = 2
 
 # Options shared by the commands that take a scenario.
-ScenarioArgument = Annotated[str, typer.Argument(help="A TOML file or a built-in scenario name.")]
+ScenarioArgument = Annotated[
+    str,
+    typer.Argument(
+        help="A TOML file, a built-in scenario name, or a results.nc to run its scenario again."
+    ),
+]
 SetOption = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override a value: KEY=VALUE, KEY dotted (repeatable)."),
@@ -58,6 +66,82 @@ def _imported() -> None:
     # collector as it is.
     if _OWN_PROCESS:
         gc.freeze()
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        console.print(f"eltrack {__version__}", highlight=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_show_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
+    """Robust adaptive NN backstepping tracking control of Euler-Lagrange systems."""
+
+
+def _load(source: str, overrides: dict[str, Any]) -> Scenario:
+    """The scenario a command's argument names, with ``--set`` overrides applied.
+
+    A ``.nc`` file is a result: its scenario (the TOML text in its attributes) is run again,
+    which reproduces the run bit for bit on the same machine. A bare name that is neither a
+    file nor a built-in scenario is refused with the built-in names closest to it.
+
+    Raises
+    ------
+    ScenarioError
+        As :func:`eltrack.load_scenario`; also for a result that cannot be read or carries no
+        scenario.
+    """
+    from .scenario import ScenarioError, builtin_scenarios, load_scenario
+
+    path = Path(source)
+    if path.suffix == ".nc":
+        return _scenario_of_result(path, overrides)
+    bare = not path.suffix and path.name == source and not path.exists()
+    if bare:
+        names = list(builtin_scenarios())
+        if source not in names:
+            close = difflib.get_close_matches(source, names, n=3, cutoff=0.6)
+            hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+            raise ScenarioError(
+                f"{source}: no such file or built-in scenario{hint} (built-in: {', '.join(names)})"
+            )
+    return load_scenario(source, overrides)
+
+
+def _scenario_of_result(path: Path, overrides: dict[str, Any]) -> Scenario:
+    from pydantic import ValidationError
+
+    from .plants.base import searched
+    from .result import load_dataset
+    from .scenario import Scenario, ScenarioError, parse_toml
+
+    if not path.is_file():
+        raise ScenarioError(f"{path}: file not found: {searched(path)}")
+    try:
+        attrs = load_dataset(path).attrs
+    except (OSError, ValueError) as exc:
+        raise ScenarioError(f"{path}: not a result eltrack can read ({exc})") from None
+    text = attrs.get("scenario")
+    if not text:
+        raise ScenarioError(
+            f"{path}: the result carries no scenario (it was simulated from objects, not run "
+            "from a scenario), so there is nothing to run again"
+        )
+    data = parse_toml(str(text), f"{path} (its scenario)")
+    try:
+        scenario = Scenario.model_validate(data)
+    except ValidationError as exc:
+        # Written by an eltrack whose scenarios had other keys or rules.
+        raise ScenarioError(f"{path}: its scenario is not valid here: {exc}") from None
+    return scenario.with_overrides(overrides) if overrides else scenario
 
 
 def _fail(message: str) -> typer.Exit:
@@ -230,11 +314,11 @@ def run(
     set_: SetOption = None,
 ) -> None:
     """Run a scenario and write results.nc, metrics.json and figures."""
-    from .scenario import ScenarioError, load_scenario, parse_overrides
+    from .scenario import ScenarioError, parse_overrides
 
     try:
         overrides = parse_overrides(set_ or [])
-        sc = load_scenario(scenario, overrides)
+        sc = _load(scenario, overrides)
     except ScenarioError as exc:
         raise _fail(str(exc)) from None
     _execute(sc, out or _default_folder(Path("out"), sc.name, overrides))
@@ -358,13 +442,13 @@ def compare(
     """Run every controller on one scenario; write comparison.csv/.md and overlay figures."""
     from .compare import compare as run_comparison
     from .compare import comparison_scenarios, parse_controller_names
-    from .scenario import ScenarioError, load_scenario, parse_overrides
+    from .scenario import ScenarioError, parse_overrides
 
     _imported()
 
     try:
         overrides = parse_overrides(set_ or [])
-        sc = load_scenario(scenario, overrides)
+        sc = _load(scenario, overrides)
         names = parse_controller_names(controllers)
         prepared = comparison_scenarios(sc, names)
     except (ScenarioError, ValueError, FileNotFoundError) as exc:
@@ -400,7 +484,7 @@ def sweep(
     set_: SetOption = None,
 ) -> None:
     """Run a scenario along one parameter; write sweep.csv/.md and a figure (with eq. 27)."""
-    from .scenario import ScenarioError, load_scenario, parse_overrides
+    from .scenario import ScenarioError, parse_overrides
     from .sweep import parse_values
     from .sweep import sweep as run_sweep
 
@@ -411,7 +495,7 @@ def sweep(
         if param in overrides:
             # Each value of --param would replace it: a --set of it would be silently lost.
             raise ScenarioError(f"--set {param}: the sweep varies this key (--param)")
-        sc = load_scenario(scenario, overrides)
+        sc = _load(scenario, overrides)
         parsed = parse_values(values)
         for value in parsed:
             sc.with_overrides({param: value}, label="--param").build()
