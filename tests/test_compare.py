@@ -242,7 +242,7 @@ def test_a_narrow_terminal_gets_the_table_without_the_per_actuator_columns(compa
     assert "tv_tau_per_s" in headers(comparison.table(200))
     assert "tv_tau_per_s" in headers(comparison.table())
     narrow = headers(comparison.table(80))
-    assert "tv_tau_per_s" not in narrow and "max_abs_tau_late" not in narrow
+    assert "tv_tau_per_s" in narrow and "max_abs_tau_late" not in narrow  # chattering stays
     assert narrow[0] == "controller" and narrow[-1] == "status"
 
 

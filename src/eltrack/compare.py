@@ -428,14 +428,14 @@ class Comparison:
     def table(self, width: int | None = None) -> Table:
         """A compact rich table for the terminal.
 
-        Below ``width`` = 160 columns (the whole table's), the per-actuator metrics are left
-        out, which comparison.md has: wrapped into columns a few characters wide, their
-        numbers would be cut.
+        The chattering index ``tv_tau_per_s`` stands beside the accuracy at any width (a
+        switching law's small error is bought with it). Below ``width`` = 160 columns, the
+        late peak forces are left out, which comparison.md has.
         """
-        cols = ["controller", "rms_z1", "max_z1", "max_z1_all", "max_abs_tau_late",
-                "tv_tau_per_s", "adapting_fraction", "status"]  # fmt: skip
+        cols = ["controller", "rms_z1", "max_z1", "max_z1_all", "tv_tau_per_s",
+                "max_abs_tau_late", "adapting_fraction", "status"]  # fmt: skip
         if width is not None and width < 160:
-            cols = [c for c in cols if c not in ("max_abs_tau_late", "tv_tau_per_s")]
+            cols.remove("max_abs_tau_late")
         return rich_table(self.rows(), cols, f"{self.scenario.name}: comparison", digits=3)
 
     def _plotted(self) -> list[tuple[int, ControllerRun]]:

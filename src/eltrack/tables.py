@@ -1,9 +1,9 @@
 """Metric tables of several runs: one row per run, as CSV, Markdown or a rich table.
 
 Used by :mod:`eltrack.compare` (one row per controller) and :mod:`eltrack.sweep` (one row per
-parameter value). A per-component metric (``max_abs_tau`` and the like, notes §7) becomes one
-CSV column per component, ``<metric>_<component>``; Markdown and the terminal show it as one
-cell ``a / b / c`` so the tables stay readable.
+parameter value). A per-component metric (``max_abs_tau`` and the like, docs/metrics.md)
+becomes one CSV column per component, ``<metric>_<component>``; Markdown and the terminal
+show it as one cell ``a / b / c`` so the tables stay readable.
 """
 
 from __future__ import annotations
@@ -113,7 +113,8 @@ def to_markdown(rows: Sequence[dict[str, Any]], columns: Sequence[str], digits: 
 
 def rich_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], title: str,
                digits: int = 4) -> Table:  # fmt: skip
-    """The same table for the terminal."""
+    """The same table for the terminal: the first column whole, the others folded onto more
+    lines where the terminal is narrow (header included), so that no number is cut."""
     table = Table(title=title, show_header=True, header_style="bold")
     cells = [
         [short_status(format_value(row.get(c), digits)) if c == "status"
@@ -128,7 +129,9 @@ def rich_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], title: st
             width = max([len(col), *(len(c[0]) for c in cells)])
             table.add_column(col, justify="left", no_wrap=True, min_width=width)
         else:
-            table.add_column(col, justify="left" if col == "status" else "right")
+            # Folded where the terminal is too narrow, never cut: a number that ends in "…"
+            # reads as another number.
+            table.add_column(col, justify="left" if col == "status" else "right", overflow="fold")
     for row in cells:
         table.add_row(*row)
     return table
