@@ -34,9 +34,17 @@ def _cells(text: str, column: int) -> list[str]:
     return ["".join(line.split("│")[column + 1].split()) for line in lines]
 
 
+def _whole(text: str) -> bool:
+    # Every line of the table ends in its right border: nothing cropped at the edge.
+    return all(line.rstrip()[-1] in "┓┃┩│┘" for line in text.splitlines()[1:] if line.strip())
+
+
 def test_a_narrow_terminal_folds_the_numbers_and_the_headers_instead_of_cutting_them():
+    for width in (40, 60):
+        narrow = _rendered(rich_table(ROWS, COLUMNS, "comparison", digits=4), width)
+        assert "…" not in narrow and _whole(narrow)
     text = _rendered(rich_table(ROWS, COLUMNS, "comparison", digits=4), 80)
-    assert "…" not in text
+    assert "…" not in text and _whole(text)
     # Every value whole, read down its column (the rows' lines in order).
     column = "".join(_cells(text, COLUMNS.index("tv_tau_per_s")))
     for row in ROWS:
@@ -56,7 +64,7 @@ def test_the_compare_table_shows_the_chattering_index_on_a_narrow_terminal():
         headers = [str(c.header) for c in table.columns]
         assert headers.index("tv_tau_per_s") == headers.index("max_z1_all") + 1
         text = _rendered(table, width)
-        assert "…" not in text
+        assert "…" not in text and _whole(text)
         column = "".join(_cells(text, headers.index("tv_tau_per_s")))
         # Sliding mode's chattering, in the table's 3 digits.
         assert format_value(ROWS[1]["tv_tau_per_s"], 3).replace(" ", "") in column

@@ -195,3 +195,23 @@ def test_units_are_one_string_with_the_components_listed_beside(short_run, tmp_p
     old.attrs = {"units": ["m", "m", "rad"]}
     assert component_units(old, 3) == ["m", "m", "rad"]
     assert component_units(ds.z1, 2) == ["", ""]  # a list that does not fit: no units
+
+
+def test_the_sweep_figure_explains_its_colours_and_styles_in_legends():
+    from eltrack.sweep import sweep
+
+    base = load_scenario("paper_usv", {"simulation.horizon": 1.0})
+    # 5e-3 stops the run within the second (the loop gain reaches 1): one red line.
+    result = sweep(base, "controller.gamma_tau", [1e-3, 5e-3])
+    assert [pt.metrics["status"] == "ok" for pt in result.points] == [True, False]
+    _, axes = result.plot()
+    left = [t.get_text() for t in axes[0].get_legend().get_texts()]
+    assert "run stopped" in left and left.count("run stopped") == 1
+    legend = axes[1].get_legend()
+    assert legend.get_title().get_text() == "controller.gamma_tau"
+    right = [t.get_text() for t in legend.get_texts()]
+    assert right == ["0.001", "0.005", "|z|", "bound (27)", "window start"]
+    # Each value's colour is its legend entry's.
+    lines = {line.get_label(): line for line in axes[1].get_lines()}
+    for handle, text in zip(legend.legend_handles[:2], right[:2], strict=True):
+        assert handle.get_color() == lines[text].get_color()

@@ -268,12 +268,12 @@ class Sweep:
             ax.set_xscale("log")
         if xs is None:
             ax.set_xticks(x, labels, rotation=30, fontsize=7)
-        for xi, r in zip(x, rows, strict=True):
-            if r["status"] != "ok":
-                ax.axvline(xi, color="C3", ls=":", lw=1.0)
+        stopped = [xi for xi, r in zip(x, rows, strict=True) if r["status"] != "ok"]
+        for k, xi in enumerate(stopped):
+            ax.axvline(xi, color="C3", ls=":", lw=1.0, label="_" if k else "run stopped")
         ax.set_xlabel(self.key)
         ax.set_ylabel("error norm")
-        ax.set_title("steady state along the parameter (red: run stopped)")
+        ax.set_title("steady state along the parameter")
         if ax.get_legend_handles_labels()[0]:  # nothing to label when every run stopped early
             ax.legend(fontsize=7, loc="best")
         if self.has_theorem:
@@ -289,7 +289,7 @@ class Sweep:
                 b = np.sqrt(np.maximum(delta, 0.0) / pt.theorem["lambda_min_K"])
                 color = f"C{i % 10}"
                 ax.semilogy(ds.time, np.maximum(z, 1e-300), color=color, lw=0.9,
-                            label=f"|z|, {labels[i]}")  # fmt: skip
+                            label=labels[i])  # fmt: skip
                 ax.semilogy(ds.time, np.maximum(b, 1e-300), color=color, lw=0.9, ls="--")
                 window = ds.time.values >= float(ds.attrs["late_start"])
                 for arr in (z[window], b[window]):
@@ -308,7 +308,12 @@ class Sweep:
             ax.set_xlabel("time [s]")
             ax.set_ylabel("|z| (solid), bound of eq. (27) (dashed)")
             ax.set_title("error against the residual set along the run")
-            ax.legend(fontsize=6, loc="upper right", ncol=2)
+            # The colours are the values (the legend's title names the key); the line styles
+            # are told apart by entries of their own, in grey.
+            ax.plot([], [], color="0.3", lw=0.9, label="|z|")
+            ax.plot([], [], color="0.3", lw=0.9, ls="--", label="bound (27)")
+            ax.plot([], [], color="0.5", lw=1.0, ls=":", label="window start")
+            ax.legend(fontsize=6, loc="upper right", ncol=2, title=self.key, title_fontsize=6)
         return fig, axes
 
     def write(self, out_dir: str | Path, figures: bool = True) -> list[Path]:

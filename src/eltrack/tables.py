@@ -129,8 +129,9 @@ def rich_table(rows: Sequence[dict[str, Any]], columns: Sequence[str], title: st
             width = max([len(col), *(len(c[0]) for c in cells)])
             table.add_column(col, justify="left", no_wrap=True, min_width=width)
         else:
-            # Folded where the terminal is too narrow, never cut: a number that ends in "…"
-            # reads as another number.
+            # Where the terminal is narrow, a header folds onto more lines and a cell wraps
+            # at its spaces (a status; "a / b / c" of a per-component metric); a word wider
+            # than its column folds too, never cut: "0.002…" reads as another number.
             table.add_column(col, justify="left" if col == "status" else "right", overflow="fold")
     for row in cells:
         table.add_row(*row)
