@@ -3,6 +3,9 @@
 The public API, re-exported explicitly. Data flows one way: scenario -> plant, reference,
 controller -> simulator -> result (xarray Dataset) -> metrics, plots.
 
+A result Dataset answers for itself through ``ds.eltrack`` (:mod:`eltrack.accessor`:
+``.metrics()``, ``.plot()``, ``.save()``), registered once any name below has imported xarray.
+
 The names below are imported on first use (PEP 562): ``import eltrack``, and the ``eltrack``
 command before it knows which command it runs, then cost milliseconds instead of the second
 that importing numba, xarray and Dask takes. That second matters to ``eltrack campaign``,
@@ -11,6 +14,8 @@ imports run beside the command's own.
 """
 
 from __future__ import annotations
+
+import sys
 
 # Not even ``typing`` at import: the command's entry (eltrack.__main__) turns a Ctrl-C into
 # its exit status only once this package is imported. Type checkers read the constant by name.
@@ -32,6 +37,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "PythonModel": (".plants.el", "PythonModel"),
     "RBFNetwork": (".nn.rbf", "RBFNetwork"),
     "Reference": (".references", "Reference"),
+    "ResultAccessor": (".accessor", "ResultAccessor"),
     "Scenario": (".scenario", "Scenario"),
     "ScenarioError": (".scenario", "ScenarioError"),
     "SimulationInterrupted": (".sim.simulate", "SimulationInterrupted"),
@@ -75,6 +81,7 @@ __all__ = [
     "PythonModel",
     "RBFNetwork",
     "Reference",
+    "ResultAccessor",
     "Scenario",
     "ScenarioError",
     "SimulationInterrupted",
@@ -114,6 +121,10 @@ def __getattr__(name: str) -> object:
         module, attribute = _EXPORTS[name]
         value = getattr(importlib.import_module(module, __name__), attribute)
         globals()[name] = value
+        if "xarray" in sys.modules and f"{__name__}.accessor" not in sys.modules:
+            # ds.eltrack from the moment a result can exist in this process: the accessor's
+            # module registers it (it imports xarray, which `import eltrack` alone does not).
+            importlib.import_module(".accessor", __name__)
         return value
     if not name.startswith("__"):
         # A submodule used as an attribute after a plain ``import eltrack``
@@ -131,6 +142,7 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:
+    from .accessor import ResultAccessor as ResultAccessor
     from .campaign import Campaign as Campaign
     from .campaign import CampaignError as CampaignError
     from .campaign import CampaignRun as CampaignRun
