@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from eltrack import compute_metrics, load_scenario, run_scenario
-from eltrack.metrics import rms_z1_by_unit
+from eltrack.metrics import METRIC_NAMES, rms_z1_by_unit
 
 
 @pytest.fixture(scope="module")
@@ -61,3 +63,22 @@ def test_a_unit_outside_the_table_names_its_own_group(ship_run):
     ds["z1"] = ds.z1.copy()
     ds.z1.attrs = {**ds.z1.attrs, "component_units": ["m", "m", "deg"]}
     assert list(rms_z1_by_unit(ds)) == ["rms_z1_position", "rms_z1_deg"]
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_every_metric_is_defined_in_docs_metrics(ship_run):
+    text = (ROOT / "docs" / "metrics.md").read_text()
+    reported = [k for k in compute_metrics(ship_run) if k not in ("window",)]
+    for name in [*METRIC_NAMES, *reported, "window"]:
+        assert f"`{name}`" in text, name
+
+
+def test_the_docs_cite_no_file_the_repository_does_not_contain():
+    # The specification's notes are not shipped: a citation of "notes §k" sends the reader
+    # nowhere. Every decision is numbered in docs/equations.md instead.
+    for path in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        text = path.read_text()
+        assert "notes §" not in text and "notes.md" not in text, path.name
+    assert "## Decisions" in (ROOT / "docs" / "equations.md").read_text()
