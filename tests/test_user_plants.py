@@ -82,7 +82,7 @@ def test_a_module_name_not_found_names_the_folders_searched(restored_path):
     with pytest.raises(ValueError) as info:
         load_user_module("no_such_eltrack_plant_module")
     text = str(info.value)
-    assert "no module named 'no_such_eltrack_plant_module'" in text
+    assert "cannot import 'no_such_eltrack_plant_module': no module of that name" in text
     assert "searched" in text and sys.path[-1] in text
     assert "ending in .py" in text
 
@@ -94,7 +94,7 @@ def test_a_missing_import_inside_a_named_module_is_named_as_such(tmp_path, resto
     with pytest.raises(ValueError) as info:
         load_user_module("pendulum_broken")
     text = str(info.value)
-    assert "importing 'pendulum_broken' failed" in text
+    assert "cannot import 'pendulum_broken': importing it failed" in text
     assert "pendulum_absent_dependency" in text and "searched" not in text
 
 

@@ -57,12 +57,12 @@ def load_user_module(spec: str) -> ModuleType:
     except ModuleNotFoundError as exc:
         if exc.name is not None and (spec == exc.name or spec.startswith(f"{exc.name}.")):
             raise ValueError(
-                f"module: no module named {spec!r}; searched {_search_path()} (a file is "
-                "named by its path, ending in .py)"
+                f"module: cannot import {spec!r}: no module of that name; searched "
+                f"{_search_path()} (a file is named by its path, ending in .py)"
             ) from None
-        raise ValueError(f"module: importing {spec!r} failed: {exc}") from None
+        raise ValueError(f"module: cannot import {spec!r}: importing it failed: {exc}") from None
     except Exception as exc:  # the user's module may raise anything while importing
-        raise ValueError(f"module: importing {spec!r} failed: "
+        raise ValueError(f"module: cannot import {spec!r}: importing it failed: "
                          f"{type(exc).__name__}: {exc}") from exc  # fmt: skip
 
 
