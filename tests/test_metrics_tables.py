@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 
-from eltrack.compare import Comparison, ControllerRun
+from eltrack.studies.comparison import Comparison, ControllerRun
 from rich.console import Console
 
 from eltrack.scenario import load_scenario
