@@ -198,7 +198,7 @@ def test_units_are_one_string_with_the_components_listed_beside(short_run, tmp_p
 
 
 def test_the_sweep_figure_explains_its_colours_and_styles_in_legends():
-    from eltrack.sweep import sweep
+    from eltrack.studies.sweep import sweep
 
     base = load_scenario("paper_usv", {"simulation.horizon": 1.0})
     # 5e-3 stops the run within the second (the loop gain reaches 1): one red line.
