@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import io
 
-from eltrack.studies.comparison import Comparison, ControllerRun
 from rich.console import Console
 
 from eltrack.scenario import load_scenario
+from eltrack.studies.comparison import Comparison, ControllerRun
 from eltrack.tables import format_value, rich_table
 
 COLUMNS = ["controller", "rms_z1", "max_z1", "max_z1_all", "tv_tau_per_s", "adapting_fraction",
