@@ -50,3 +50,18 @@ def _assert_value_close(x: Any, y: Any, name: str) -> None:
         assert x == y, name
     else:
         assert_close(x, y, err_msg=name)
+
+
+def assert_datasets_close(a: Any, b: Any) -> None:
+    """Two Datasets of two compilations: the same variables, coordinates and attributes, the
+    floating-point numbers to rounding and everything else equal."""
+    assert set(a.data_vars) == set(b.data_vars)
+    assert set(a.coords) == set(b.coords)
+    assert a.attrs == b.attrs
+    for name in [*a.coords, *a.data_vars]:
+        x, y = a[name], b[name]
+        assert x.dims == y.dims and x.attrs == y.attrs, name
+        if np.issubdtype(x.dtype, np.floating):
+            assert_close(x.values, y.values, err_msg=name)
+        else:
+            np.testing.assert_array_equal(x.values, y.values, err_msg=name)

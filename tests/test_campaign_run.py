@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import xarray as xr
 from campaign_specs import chunk_files, distributed, two_workers, write_spec
+from rounding import assert_close, assert_datasets_close
 from typer.testing import CliRunner
 
 from eltrack.campaign import (
@@ -48,19 +49,24 @@ def test_results_do_not_depend_on_workers_or_chunks(tmp_path, client):
         one = run_campaign(campaign, None, client=c1, chunk_size=5, threads=2).dataset
     one_worker.close()
     assert list(two["run"].values) == list(range(10))
-    for name in (*campaign.keys, "status_code", "status", "stop_time", *METRIC_NAMES, "p", "z1"):
+    # The parallel batch kernel (two threads) and the serial one are two compilations of the
+    # same arithmetic: equal to rounding (tests/rounding.py); the draws and statuses exactly.
+    for name in (*campaign.keys, "status_code", "status", "stop_time"):
         np.testing.assert_array_equal(one[name].values, two[name].values, err_msg=name)
+    for name in (*METRIC_NAMES, "p", "z1"):
+        assert_close(one[name].values, two[name].values, err_msg=name)
     assert (two["status_code"].values == OK).all()
     # What the folder holds is what the call returned, and each run is the run simulate gives.
     reread = open_campaign(tmp_path / "two")
     xr.testing.assert_identical(reread, two)
-    # And without a folder, the same Dataset.
-    xr.testing.assert_identical(one, two)
+    # And without a folder, the same Dataset (to the other kernel's rounding).
+    assert_datasets_close(one, two)
     ds = run_scenario(campaign.scenario_for(6).with_overrides({"simulation.record_every": 250}))
     metrics = compute_metrics(ds)
-    assert two["rms_z1"].values[6] == metrics["rms_z1"]
-    assert list(two["max_abs_tau"].values[6]) == metrics["max_abs_tau"]
-    np.testing.assert_array_equal(two["z1"].values[6], ds["z1"].values)
+    # The single-run driver: another compilation again.
+    assert_close(two["rms_z1"].values[6], metrics["rms_z1"])
+    assert_close(two["max_abs_tau"].values[6], metrics["max_abs_tau"])
+    assert_close(two["z1"].values[6], ds["z1"].values)
     # The report: one row per run, summaries, figures and the replayed worst run.
     out = tmp_path / "two"
     rows = (out / "runs.csv").read_text().splitlines()
