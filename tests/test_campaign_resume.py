@@ -86,8 +86,8 @@ def test_a_ctrl_c_in_a_finalizer_stops_the_campaign_at_the_next_chunk(tmp_path, 
 def test_a_ctrl_c_while_the_local_cluster_starts_closes_it_and_leaves_nothing(
     tmp_path, monkeypatch
 ):
-    # Noted during the start (a Ctrl-C there used to leave a half-started cluster no one
-    # could close): acted on once the cluster exists, which is then closed.
+    # Noted during the start (raised there, a Ctrl-C would leave a half-started cluster no
+    # one could close): acted on once the cluster exists, which is then closed.
     from eltrack.campaign import run as run_module
 
     made = []

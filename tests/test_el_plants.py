@@ -1,5 +1,5 @@
 """Euler-Lagrange plants: the built-in two-link arm, user plants (numpy and compiled), the
-sinusoid reference, scenario kinds ``arm2`` and ``python``, and their errors (issue 4)."""
+sinusoid reference, scenario kinds ``arm2`` and ``python``, and their errors."""
 
 from __future__ import annotations
 

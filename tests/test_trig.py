@@ -40,7 +40,7 @@ def test_sincos_is_within_two_units_in_the_last_place_of_numpys(bound):
 
 @pytest.mark.skipif(np.finfo(np.longdouble).nmant < 63, reason="long double is double here")
 def test_sincos_hard_cases_against_long_double():
-    # Found by an independent review: reduced arguments just above 2^-3 and 2^-4 whose sine
+    # The hardest cases known: reduced arguments just above 2^-3 and 2^-4 whose sine
     # lies just below (the rounding of r alone is a unit of the result there), and arguments
     # next to multiples of pi/2 where numpy's own result is 2 units off.
     x = np.array([26.578443202781138, 89.59789969059378, 982311731.7796886,

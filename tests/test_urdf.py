@@ -1,4 +1,4 @@
-"""URDF robots as plants through Pinocchio (issue 4); skipped when Pinocchio is missing."""
+"""URDF robots as plants through Pinocchio; skipped when Pinocchio is missing."""
 
 from __future__ import annotations
 

@@ -230,9 +230,9 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
     if "time" in ds.coords and ds.sizes.get("time", 0):
         first, last = float(ds["time"].values[0]), float(ds["time"].values[-1])
         stop, dt = float(attrs["stop_time"]), float(attrs["dt"])
-        # A run's last sample is its last step; the tolerance of one record stride accepts
-        # results saved before runs kept it (the last regular sample could precede the end by
-        # up to that stride).
+        # A run's last sample is its last step; the tolerance of one record stride also
+        # accepts a result file whose last sample is the last regular one (files of eltrack
+        # versions that did not record the final step), up to that stride before the end.
         lag = int(attrs.get("record_every", 1)) * dt
         if abs(first) > 0.5 * dt or not stop - lag - 0.5 * dt <= last <= stop + 0.5 * dt:
             raise ValueError(

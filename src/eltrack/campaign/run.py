@@ -238,8 +238,8 @@ def _run(
             raise Interrupted(ds, f"after {skipped + done_now} of {campaign.runs} runs")
 
     # The report's own figures are drawn here, at the end. The first figure of a process
-    # pays for matplotlib's import, font cache and fonts (0.4 s): paid now instead, in a
-    # thread, while this process would only wait for the workers to start.
+    # pays for matplotlib's import, font cache and fonts (0.4 s): paid here, in a thread,
+    # while this process would only wait for the workers to start.
     warm_up = None
     if folder is not None and report:
         warm_up = threading.Thread(target=warm_up_figures, name="eltrack-warm-up", daemon=True)

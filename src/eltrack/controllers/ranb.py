@@ -326,7 +326,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
                         h = 0.0
                         for k in range(n):
                             h += params[oGC2 + i * n + k] * work[w_g + k * n + j]
-                        work[w_d + i * n + j] = h  # Γ G, over Δ (no longer needed)
+                        work[w_d + i * n + j] = h  # Γ G, over Δ (not read again)
                         gg += work[w_g + i * n + j] * h
                 scale = fproj * gy / gg
                 for i in range(nn):

@@ -118,7 +118,7 @@ def rbf_features(a, na, b, nb, params, oc, ow, q, h, oh):
     features go to ``h[oh:oh+q]`` (a padding node's feature is 1 and is never read), which must be
     another array than ``a`` and ``b``: the compiler can then
     vectorize the loop over nodes (measured: with ``Z`` in the same buffer as ``h`` it ran
-    scalar, and accumulating one input component at a time over all nodes was a tenth
+    scalar, and accumulating one input component at a time over all nodes is a tenth
     slower). Each node's sum runs over the components in order.
     """
     _prefer_wide_vectors()
