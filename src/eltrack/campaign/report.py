@@ -255,7 +255,7 @@ def plot_metric_distributions(
     columns = {k: v for k, v in columns.items() if v.size}
     cols = 4
     rows = max(1, math.ceil(len(columns) / cols))
-    # A fixed grid: the constrained layout measured every tick label of the 16 panels and took
+    # A fixed grid: the constrained layout measures every tick label of the 16 panels and takes
     # 40 % of the figure's time (1.3 s against 0.75 s for PNG and SVG of 16 panels).
     height = 2.3 * rows
     fig, axes = subplots(

@@ -66,7 +66,7 @@ def _prefer_wide_vectors(typingctx):
 
 # Inlined at numba's IR level into its callers, so the offsets become the callers' constants:
 # numba then drops its negative-index wraparound and the loop vectorizes (measured: the
-# out-of-line form ran scalar with a wraparound test per element).
+# out-of-line form runs scalar with a wraparound test per element).
 @njit(cache=True, inline="always")
 def _exp_nonpositive(x):
     """``exp(x)`` for one argument, clamped at -700 (see the module docstring)."""
@@ -117,7 +117,7 @@ def rbf_features(a, na, b, nb, params, oc, ow, q, h, oh):
     transposed at ``params[oc:oc+(na+nb)*q]``, ``1/g_l^2`` at ``params[ow:ow+q]``. The
     features go to ``h[oh:oh+q]`` (a padding node's feature is 1 and is never read), which must be
     another array than ``a`` and ``b``: the compiler can then
-    vectorize the loop over nodes (measured: with ``Z`` in the same buffer as ``h`` it ran
+    vectorize the loop over nodes (measured: with ``Z`` in the same buffer as ``h`` it runs
     scalar, and accumulating one input component at a time over all nodes is a tenth
     slower). Each node's sum runs over the components in order.
     """

@@ -76,7 +76,7 @@ def parse_values(text: str) -> list[Any]:
         values = tomllib.loads(f"v = [{text}]")["v"]
     except tomllib.TOMLDecodeError:
         # Each word on its own: the numbers stay numbers, so an error names the word at
-        # fault (with every word a string, the first value was blamed).
+        # fault (with every word a string, the first value would be blamed).
         values = [_word(s.strip()) for s in text.split(",") if s.strip()]
     if not values:
         raise ScenarioError("--values: needs at least one value")
