@@ -818,7 +818,7 @@ def test_the_closed_loop_over_any_numpy_model_is_compiled_once_and_cached_on_dis
     import subprocess
     import sys
 
-    from eltrack.sim.batch import _disk_cached
+    from eltrack.sim.batch_kernel import _disk_cached
     from eltrack.sim.closed_loop import build_closed_loop
 
     module = load_user_module(str(EXAMPLE))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from eltrack import load_scenario, ranb_controller, simulate
-from eltrack.realtime import ControllerStepper, ControllerStoppedError
+from eltrack.sim.stepper import ControllerStepper, ControllerStoppedError
 
 
 def test_first_force_equals_the_law(controller, plant, reference):
@@ -74,7 +74,7 @@ def test_bad_measurements_are_named(controller, reference):
 
 def test_plant_helpers_check_their_arguments(plant):
     # The compiled kernels index without bounds checks: a short vector is refused, by name.
-    from eltrack.realtime import ControllerStepper
+    from eltrack.sim.stepper import ControllerStepper
 
     with pytest.raises(ValueError, match=r"x: expected 6 entries, got shape \(2,\)"):
         plant.derivative(0.0, np.zeros(2), np.zeros(3))

@@ -26,15 +26,15 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "CampaignRun": (".campaign", "CampaignRun"),
     "Comparison": (".compare", "Comparison"),
     "Controller": (".controllers.base", "Controller"),
-    "ControllerStepper": (".realtime", "ControllerStepper"),
-    "ControllerStoppedError": (".realtime", "ControllerStoppedError"),
+    "ControllerStepper": (".sim.stepper", "ControllerStepper"),
+    "ControllerStoppedError": (".sim.stepper", "ControllerStoppedError"),
     "Plant": (".plants.base", "Plant"),
     "PythonModel": (".plants.el", "PythonModel"),
     "RBFNetwork": (".nn.rbf", "RBFNetwork"),
     "Reference": (".references", "Reference"),
     "Scenario": (".scenario", "Scenario"),
     "ScenarioError": (".scenario", "ScenarioError"),
-    "SimulationInterrupted": (".sim.simulate", "SimulationInterrupted"),
+    "SimulationInterrupted": (".experiment", "SimulationInterrupted"),
     "Sweep": (".sweep", "Sweep"),
     "arm2_plant": (".plants.arm2", "arm2_plant"),
     "circle_reference": (".references", "circle_reference"),
@@ -55,7 +55,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "run_sweep": (".sweep", "sweep"),
     "save_dataset": (".result", "save_dataset"),
     "save_paper_figures": (".plots", "save_paper_figures"),
-    "simulate": (".sim.simulate", "simulate"),
+    "simulate": (".experiment", "simulate"),
     "simulate_batch": (".sim.batch", "simulate_batch"),
     "sinusoid_reference": (".references", "sinusoid_reference"),
     "sliding_mode_controller": (".controllers.sliding_mode", "sliding_mode_controller"),
@@ -146,7 +146,9 @@ if TYPE_CHECKING:
     from .controllers.pid import pid_controller as pid_controller
     from .controllers.ranb import ranb_controller as ranb_controller
     from .controllers.sliding_mode import sliding_mode_controller as sliding_mode_controller
+    from .experiment import SimulationInterrupted as SimulationInterrupted
     from .experiment import run_scenario as run_scenario
+    from .experiment import simulate as simulate
     from .metrics import compute_metrics as compute_metrics
     from .nn.rbf import RBFNetwork as RBFNetwork
     from .plants.arm2 import arm2_plant as arm2_plant
@@ -157,8 +159,6 @@ if TYPE_CHECKING:
     from .plants.urdf import urdf_plant as urdf_plant
     from .plants.usv import usv_plant as usv_plant
     from .plots import save_paper_figures as save_paper_figures
-    from .realtime import ControllerStepper as ControllerStepper
-    from .realtime import ControllerStoppedError as ControllerStoppedError
     from .references import Reference as Reference
     from .references import circle_reference as circle_reference
     from .references import figure_eight_reference as figure_eight_reference
@@ -169,7 +169,7 @@ if TYPE_CHECKING:
     from .scenario import ScenarioError as ScenarioError
     from .scenario import load_scenario as load_scenario
     from .sim.batch import simulate_batch as simulate_batch
-    from .sim.simulate import SimulationInterrupted as SimulationInterrupted
-    from .sim.simulate import simulate as simulate
+    from .sim.stepper import ControllerStepper as ControllerStepper
+    from .sim.stepper import ControllerStoppedError as ControllerStoppedError
     from .sweep import Sweep as Sweep
     from .sweep import sweep as run_sweep

@@ -1,7 +1,7 @@
 """The metrics of notes §7, read from the accumulators the kernel fills at every step.
 
 The kernel folds every sample (not only the recorded ones) into a small accumulator array
-(:func:`eltrack.sim.closed_loop.accumulate`); this module turns those sums into the named
+(:func:`eltrack.sim.accumulators.accumulate`); this module turns those sums into the named
 metrics, so a decimated series never biases the chattering index or the RMS.
 """
 
@@ -17,7 +17,7 @@ import xarray as xr
 
 from .atomic import atomic_path
 from .controllers.base import MONITORS
-from .sim.closed_loop import (
+from .sim.accumulators import (
     ACC_HAS_PREV,
     ACC_HEADER,
     ACC_MAX_Z1_ALL,

@@ -17,7 +17,7 @@ from __future__ import annotations
 import io
 import re
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import xarray as xr
 
@@ -36,10 +36,7 @@ from .controllers.base import (
 )
 from .plants.base import Plant
 from .references import Reference
-
-if TYPE_CHECKING:
-    from .sim.closed_loop import AuxLayout
-    from .sim.simulate import RawRun
+from .sim.record import AuxLayout, RawRun, step_location
 
 __all__ = [
     "component_units",
@@ -92,16 +89,6 @@ def status_text(
     return f"{text} {step_location(k_done, dt)}"
 
 
-def step_location(k_done: int, dt: float) -> str:
-    """Where in the compiled loop a stop after ``k_done`` valid samples arose: "at the initial
-    state", "in the first RK4 step (to t = dt s)" or "in the RK4 step to t = ... s"."""
-    if k_done == 0:
-        return "at the initial state"
-    if k_done == 1:
-        return f"in the first RK4 step (to t = {dt:.10g} s)"
-    return f"in the RK4 step to t = {k_done * dt:.10g} s"
-
-
 def short_status(status: str) -> str:
     """:func:`status_text` for a terminal's table: when and why, without the offending value
     and the where (``stopped at t = 0 s: loop gain |f| >= 1``); the files keep the whole."""
@@ -148,10 +135,24 @@ def make_dataset(
     plant: Plant,
     reference: Reference,
     controller: Controller,
-    layout: AuxLayout,
+    layout: AuxLayout | None = None,
 ) -> xr.Dataset:
-    """Assemble the Dataset of one run from its raw samples."""
+    """Assemble the Dataset of one run from its raw samples.
+
+    Parameters
+    ----------
+    raw : RawRun
+        What the simulator handed back (:func:`eltrack.sim.simulate.run`, or
+        :meth:`eltrack.sim.batch_kernel.BatchRun.raw`).
+    plant, reference, controller
+        The run's components, which name and unit the variables.
+    layout : AuxLayout, optional
+        The layout of ``raw.aux``; by default the plant's (its ``n`` and actuator size), the
+        layout every closed loop records.
+    """
     n = plant.n
+    if layout is None:
+        layout = AuxLayout(n, plant.actuator_size)
     time = raw.time
     y = raw.y
     aux = raw.aux

@@ -43,6 +43,7 @@ from .references import (
     figure_eight_reference,
     sinusoid_reference,
 )
+from .sim.record import record_bytes
 from .sim.simulate import MAX_RECORD_BYTES, steps_for
 
 __all__ = [
@@ -660,13 +661,18 @@ class Scenario(_Section):
             steps = steps_for(self.simulation.horizon, self.simulation.dt)
         except ValueError as exc:
             raise ScenarioError(f"simulation.{exc}") from None
-        n, nu = plant.n, plant.actuator_size
-        rows = steps // self.simulation.record_every + 2
-        width = plant.state_size + controller.state_size + 6 * n + nu + 9
-        if rows * width * 8 > MAX_RECORD_BYTES:
+        needed = record_bytes(
+            plant.n,
+            plant.actuator_size,
+            plant.state_size,
+            controller.state_size,
+            steps,
+            self.simulation.record_every,
+        )
+        if needed > MAX_RECORD_BYTES:
             raise ScenarioError(
                 f"simulation.record_every: the recorded series would need "
-                f"{rows * width * 8 / 2**30:.1f} GiB (limit {MAX_RECORD_BYTES / 2**30:.0f} GiB); "
+                f"{needed / 2**30:.1f} GiB (limit {MAX_RECORD_BYTES / 2**30:.0f} GiB); "
                 "record fewer samples or shorten the run"
             )
         return plant, reference, controller

@@ -6,13 +6,12 @@ The factory captures the components' kernels in closures, which numba compiles a
 - :func:`advance`-style single runs that record every ``record_every``-th sample,
 - batches of runs (one per parameter set) in :mod:`eltrack.sim.batch`.
 
-A user's own loop (:class:`eltrack.realtime.ControllerStepper`) calls the same compiled
+A user's own loop (:class:`eltrack.sim.stepper.ControllerStepper`) calls the same compiled
 reference and controller kernels, without the plant, through its own small driver.
 
-The full state integrated by RK4 is ``y = [x_plant; controller state]`` (notes §5).
-
-Per-step metric accumulators (notes §7) are updated inside the kernel at every sample, so the
-metrics see every step even when the recorded series is decimated.
+The full state integrated by RK4 is ``y = [x_plant; controller state]`` (notes §5). What a
+sample records is laid out by :class:`eltrack.sim.record.AuxLayout`; the per-step metric
+accumulators (:mod:`eltrack.sim.accumulators`) are updated inside the kernel at every sample.
 """
 
 from __future__ import annotations
@@ -28,168 +27,14 @@ from .._jit import bridge
 from .._jit.borrow import borrow
 from .._jit.specialize import UNBOUND, cacheable, reaches_only, specialize
 from .._jit.stack import stack_array
-from ..controllers.base import MONITORS, NONFINITE_CONTROL, NONFINITE_STATE, OK, Controller
+from ..controllers.base import NONFINITE_CONTROL, NONFINITE_STATE, OK, Controller
 from ..plants.base import Plant
 from ..references import Reference
+from .accumulators import accumulate
+from .record import AuxLayout
 from .rk4 import make_rk4_step, rk4_step_template
 
-__all__ = [
-    "AuxLayout",
-    "ClosedLoop",
-    "build_closed_loop",
-    "accumulate",
-    "compile_driver",
-    "new_accumulators",
-]
-
-N_MONITORS = len(MONITORS)
-
-
-@dataclass(frozen=True)
-class AuxLayout:
-    """Offsets of the per-sample outputs ``aux`` the kernel records next to the state.
-
-    ``aux = [tau (n) | u (nu) | p_d, p_d', p_d'' (3n) | z1 (n) | z2 (n) | monitors | fault |
-    p (n) | v (n)]``. The generalized ``(p, v)`` the law saw are kept with it, so a result
-    never evaluates the plant's output again.
-    """
-
-    n: int
-    nu: int
-
-    @property
-    def tau(self) -> slice:
-        """Generalized force of the law."""
-        return slice(0, self.n)
-
-    @property
-    def u(self) -> slice:
-        """Force applied by the actuators."""
-        return slice(self.n, self.n + self.nu)
-
-    @property
-    def ref(self) -> slice:
-        """Reference and its two derivatives."""
-        o = self.n + self.nu
-        return slice(o, o + 3 * self.n)
-
-    @property
-    def out(self) -> int:
-        """Offset of the controller's ``out`` block (z1, z2, monitors, fault)."""
-        return 4 * self.n + self.nu
-
-    @property
-    def z1(self) -> slice:
-        """Tracking error."""
-        return slice(self.out, self.out + self.n)
-
-    @property
-    def z2(self) -> slice:
-        """The controller's velocity error."""
-        return slice(self.out + self.n, self.out + 2 * self.n)
-
-    @property
-    def monitors(self) -> slice:
-        """Monitors (see ``MONITORS``)."""
-        o = self.out + 2 * self.n
-        return slice(o, o + N_MONITORS)
-
-    @property
-    def fault(self) -> int:
-        """Index of the offending value of a stop."""
-        return self.out + 2 * self.n + N_MONITORS
-
-    @property
-    def out_size(self) -> int:
-        """Length of the controller's ``out`` block."""
-        return self.fault + 1 - self.out
-
-    @property
-    def p(self) -> slice:
-        """Generalized position read from the plant state."""
-        return slice(self.fault + 1, self.fault + 1 + self.n)
-
-    @property
-    def v(self) -> slice:
-        """Generalized velocity read from the plant state."""
-        return slice(self.fault + 1 + self.n, self.fault + 1 + 2 * self.n)
-
-    @property
-    def size(self) -> int:
-        """Length of ``aux``."""
-        return self.fault + 1 + 2 * self.n
-
-
-# Accumulator layout (notes §7): a header of ACC_HEADER scalars (these indices), then per
-# actuator component max |u| over the run, max |u| late, total variation late, previous u,
-# then each monitor's maximum and final value. metrics.py decodes it.
-(
-    ACC_SUM_Z1SQ_LATE,
-    ACC_N_LATE,
-    ACC_MAX_Z1_LATE,
-    ACC_MAX_Z1_ALL,
-    ACC_N_ALL,
-    ACC_N_ADAPT,
-    ACC_HAS_PREV,
-) = range(7)
-ACC_HEADER = 7
-
-
-def accumulator_size(nu: int) -> int:
-    """Length of the accumulator array for ``nu`` actuator components."""
-    return ACC_HEADER + 4 * nu + 2 * N_MONITORS
-
-
-def new_accumulators(nu: int) -> np.ndarray:
-    """Fresh accumulators: sums and counts at 0, monitor maxima at -inf, finals NaN."""
-    acc = np.zeros(accumulator_size(nu))
-    o = ACC_HEADER + 4 * nu
-    acc[o : o + N_MONITORS] = -np.inf
-    acc[o + N_MONITORS :] = np.nan
-    return acc
-
-
-@njit(cache=True)
-def accumulate(acc, t, aux, n, nu, o_u, o_z1, o_mon, t_late):
-    """Fold one sample into the metric accumulators (notes §7).
-
-    ``o_u``, ``o_z1``, ``o_mon`` are the offsets of the actuator force, z1 and the monitors in
-    ``aux`` (:class:`AuxLayout`).
-    """
-    z1sq = 0.0
-    for i in range(n):
-        z1sq += aux[o_z1 + i] * aux[o_z1 + i]
-    z1n = np.sqrt(z1sq)
-    acc[ACC_N_ALL] += 1.0
-    if z1n > acc[ACC_MAX_Z1_ALL]:
-        acc[ACC_MAX_Z1_ALL] = z1n
-    if aux[o_mon + 5] > 0.5:
-        acc[ACC_N_ADAPT] += 1.0
-    base = ACC_HEADER
-    late = t >= t_late
-    if late:
-        acc[ACC_SUM_Z1SQ_LATE] += z1sq
-        acc[ACC_N_LATE] += 1.0
-        if z1n > acc[ACC_MAX_Z1_LATE]:
-            acc[ACC_MAX_Z1_LATE] = z1n
-    for i in range(nu):
-        au = abs(aux[o_u + i])
-        if au > acc[base + i]:
-            acc[base + i] = au
-        if late:
-            if au > acc[base + nu + i]:
-                acc[base + nu + i] = au
-            if acc[ACC_HAS_PREV] > 0.5:
-                acc[base + 2 * nu + i] += abs(aux[o_u + i] - acc[base + 3 * nu + i])
-            acc[base + 3 * nu + i] = aux[o_u + i]
-    if late:
-        acc[ACC_HAS_PREV] = 1.0
-    om = base + 4 * nu
-    for j in range(N_MONITORS):
-        val = aux[o_mon + j]
-        if val > acc[om + j]:
-            acc[om + j] = val
-        acc[om + N_MONITORS + j] = val
+__all__ = ["ClosedLoop", "build_closed_loop", "compile_driver"]
 
 
 @dataclass(frozen=True)

@@ -1,78 +1,38 @@
-"""Drive the compiled closed loop over a horizon and hand the samples to :mod:`eltrack.result`."""
+"""The single-run driver: build the closed loop, run it over a horizon, hand back a raw run.
+
+:func:`run` is the one path (:func:`run_loop` when the loop is built already); the samples come
+back as a :class:`~eltrack.sim.record.RawRun`, which :func:`eltrack.result.make_dataset` turns
+into a Dataset (:func:`eltrack.simulate` does both).
+"""
 
 from __future__ import annotations
 
 import time as _time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
-import xarray as xr
 
 from .._jit import bridge
 from ..controllers.base import INTERRUPTED, MODEL_RAISED, OK, Controller
-from ..interrupts import Interrupted, stop_requests
+from ..interrupts import stop_requests
 from ..plants.base import Plant
 from ..references import Reference
-from ..result import make_dataset, step_location
-from .closed_loop import ClosedLoop, build_closed_loop, compile_driver, new_accumulators
+from .accumulators import new_accumulators
+from .closed_loop import ClosedLoop, build_closed_loop, compile_driver
+from .record import RawRun, record_bytes, recorded_rows, step_location
 
 __all__ = [
-    "RawRun",
-    "SimulationInterrupted",
+    "MAX_RECORD_BYTES",
     "late_window_start",
+    "run",
     "run_loop",
-    "simulate",
     "steps_for",
 ]
 
 
-@dataclass
-class RawRun:
-    """Everything one run produced, before it becomes a Dataset."""
-
-    time: np.ndarray
-    y: np.ndarray
-    aux: np.ndarray
-    acc: np.ndarray
-    status: int
-    k_done: int
-    n_steps: int
-    dt: float
-    record_every: int
-    fault_value: float
-    late_start: float
-    late_start_requested: float
-    sim_wall_s: float
-    compile_s: float
-    error: str = ""  # with MODEL_RAISED: the exception, as its type and message
-    interrupted: bool = False  # a Ctrl-C came while the steps ran (status INTERRUPTED if early)
-
-
-class SimulationInterrupted(Interrupted):
-    """Ctrl-C during :func:`simulate`: the run stopped, and what it had done is kept.
-
-    A KeyboardInterrupt, so a user's loop over runs stops as it would without eltrack; the
-    Dataset of the steps taken so far (status ``"stopped at t = ... s: interrupted"``, or
-    ``"ok"`` when the run had just finished) is its ``dataset`` (and ``result``) attribute.
-
-    Parameters
-    ----------
-    dataset : xarray.Dataset
-        The run up to the interrupt.
-    """
-
-    def __init__(self, dataset: xr.Dataset) -> None:
-        super().__init__(dataset, str(dataset.attrs.get("status", "interrupted")))
-
-    @property
-    def dataset(self) -> xr.Dataset:
-        """The run up to the interrupt."""
-        return self.result
-
-
-# Refuse a recording larger than this up front rather than fail inside numpy's allocator.
 MAX_RECORD_BYTES = 8 * 2**30
+"""Largest recording (:func:`~eltrack.sim.record.record_bytes`) a run may make: refused up
+front rather than failed inside numpy's allocator."""
 
 
 MAX_STEPS = 1e12
@@ -128,8 +88,8 @@ def run_loop(
     if not np.all(np.isfinite(y)):
         raise ValueError("initial state or initial estimates are not finite")
     # One row more than the regular records: a stopped run keeps its last valid sample.
-    n_rec = n_steps // record_every + 2
-    needed = n_rec * (ny + loop.layout.size) * 8
+    n_rec = recorded_rows(n_steps, record_every)
+    needed = record_bytes(plant.n, plant.actuator_size, loop.nx, loop.nc, n_steps, record_every)
     if needed > MAX_RECORD_BYTES:
         raise ValueError(
             f"simulation.record_every: the recorded series would need {needed / 2**30:.1f} GiB "
@@ -238,7 +198,7 @@ def run_loop(
     )
 
 
-def simulate(
+def run(
     plant: Plant,
     reference: Reference,
     controller: Controller,
@@ -248,47 +208,18 @@ def simulate(
     late_start: float = 20.0,
     progress: Callable[[float], None] | None = None,
     compiled: bool | None = None,
-) -> xr.Dataset:
-    """Simulate the closed loop with fixed-step RK4 and return the result Dataset.
+) -> RawRun:
+    """Build the closed loop of the components and run it from their initial states.
 
-    Parameters
-    ----------
-    plant, reference, controller
-        The components (see :mod:`eltrack.plants`, :mod:`eltrack.references`,
-        :mod:`eltrack.controllers`).
-    dt : float
-        Step size in seconds.
-    horizon : float
-        Final time T; a positive multiple of ``dt``.
-    record_every : int
-        Keep every k-th sample in the series (metrics still see every step).
-    late_start : float
-        Start of the steady-state metric window (notes §7).
-    progress : callable, optional
-        Called with the completed fraction after each chunk of steps.
-    compiled : bool, optional
-        Force compiled or interpreted execution (default: compiled when possible).
+    Parameters are those of :func:`eltrack.simulate`, which turns the raw run into a Dataset.
 
     Returns
     -------
-    xarray.Dataset
-        See :func:`eltrack.result.make_dataset`. A run that stopped early (singular Ĉ2, loop
-        gain, non-finite state) keeps every sample up to the stop; ``attrs["status"]`` says why.
-
-    Raises
-    ------
-    SimulationInterrupted
-        On Ctrl-C while the steps run (from the main thread): the run stops at the end of the
-        stretch of steps under way (a fiftieth of the run, at most 100 000 steps), and the
-        exception carries its Dataset. A second Ctrl-C once the first was seen raises a plain
-        KeyboardInterrupt at once.
+    RawRun
+        The recorded samples; ``interrupted`` is set when a Ctrl-C stopped the steps.
     """
     n_steps = steps_for(horizon, dt)
     loop = build_closed_loop(plant, reference, controller, compiled)
-    raw = run_loop(
+    return run_loop(
         loop, plant, reference, controller, dt, n_steps, record_every, late_start, progress
     )
-    ds = make_dataset(raw, plant, reference, controller, loop.layout)
-    if raw.interrupted:
-        raise SimulationInterrupted(ds)
-    return ds

@@ -1,65 +1,15 @@
-"""Desired trajectories p_d(t) with analytic first and second derivatives.
-
-A reference is a compiled kernel ``kernel(t, params, out)`` writing ``[p_d, p_d', p_d'']``
-(3n values) into ``out``, plus its parameter vector. The controller needs p_d'' in Ω (eq. 16),
-so derivatives are analytic, never finite differences.
-"""
+"""The built-in references: circle, sinusoid and figure eight, each a compiled kernel with
+analytic first and second derivatives (the law needs p_d'' in Ω, eq. 16)."""
 
 from __future__ import annotations
-
-from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numba import njit
 
-from ._jit.trig import sincos
-from .plants.base import vector
+from .._jit.trig import sincos
+from .base import Reference
 
-__all__ = ["Reference", "circle_reference", "figure_eight_reference", "sinusoid_reference"]
-
-
-@dataclass(frozen=True)
-class Reference:
-    """A desired trajectory in generalized coordinates.
-
-    Parameters
-    ----------
-    name : str
-        Kind of the reference.
-    n : int
-        Number of generalized coordinates.
-    params : ndarray
-        Parameter vector read by ``kernel``.
-    kernel : numba dispatcher
-        ``kernel(t, params, out)`` writes ``p_d``, ``p_d'``, ``p_d''`` into ``out[0:3n]``.
-    """
-
-    name: str
-    n: int
-    params: np.ndarray
-    kernel: Any
-
-    def __post_init__(self) -> None:
-        # As a plant's: float64 and contiguous, as the compiled driver reads it (Plant).
-        params = vector(
-            self.params, np.size(self.params), f"the {self.name} reference's parameters"
-        )
-        object.__setattr__(self, "params", params)
-
-    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Evaluate ``(p_d, p_d', p_d'')`` at time ``t``."""
-        out = np.empty(3 * self.n)
-        self.kernel(float(t), self.params, out)
-        n = self.n
-        return out[:n].copy(), out[n : 2 * n].copy(), out[2 * n :].copy()
-
-    def sample(self, times: np.ndarray) -> np.ndarray:
-        """Evaluate at many times; returns shape ``(len(times), 3, n)``."""
-        out = np.empty((len(times), 3 * self.n))
-        for i, t in enumerate(times):
-            self.kernel(float(t), self.params, out[i])
-        return out.reshape(len(times), 3, self.n)
+__all__ = ["circle_reference", "figure_eight_reference", "sinusoid_reference"]
 
 
 @njit(cache=True, inline="always")

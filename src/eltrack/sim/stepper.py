@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ._jit import bridge
-from ._jit.borrow import borrow
-from ._jit.specialize import UNBOUND, cacheable, specialize
-from .controllers.base import (
+from .._jit import bridge
+from .._jit.borrow import borrow
+from .._jit.specialize import UNBOUND, cacheable, specialize
+from ..controllers.base import (
     MODEL_RAISED,
     NONFINITE_CONTROL,
     NONFINITE_STATE,
@@ -31,8 +31,8 @@ from .controllers.base import (
     number,
     positive_number,
 )
-from .plants.base import vector
-from .references import Reference
+from ..plants.base import vector
+from ..references import Reference
 
 __all__ = ["ControllerStepper", "ControllerStoppedError"]
 

@@ -1,0 +1,87 @@
+"""The per-step metric accumulators (notes §7), folded in by the kernel at every sample.
+
+The metrics see every step even when the recorded series is decimated; :mod:`eltrack.metrics`
+decodes the array.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..controllers.base import MONITORS
+
+__all__ = ["ACC_HEADER", "accumulate", "accumulator_size", "new_accumulators"]
+
+N_MONITORS = len(MONITORS)
+
+# Accumulator layout (notes §7): a header of ACC_HEADER scalars (these indices), then per
+# actuator component max |u| over the run, max |u| late, total variation late, previous u,
+# then each monitor's maximum and final value. metrics.py decodes it.
+(
+    ACC_SUM_Z1SQ_LATE,
+    ACC_N_LATE,
+    ACC_MAX_Z1_LATE,
+    ACC_MAX_Z1_ALL,
+    ACC_N_ALL,
+    ACC_N_ADAPT,
+    ACC_HAS_PREV,
+) = range(7)
+ACC_HEADER = 7
+
+
+def accumulator_size(nu: int) -> int:
+    """Length of the accumulator array for ``nu`` actuator components."""
+    return ACC_HEADER + 4 * nu + 2 * N_MONITORS
+
+
+def new_accumulators(nu: int) -> np.ndarray:
+    """Fresh accumulators: sums and counts at 0, monitor maxima at -inf, finals NaN."""
+    acc = np.zeros(accumulator_size(nu))
+    o = ACC_HEADER + 4 * nu
+    acc[o : o + N_MONITORS] = -np.inf
+    acc[o + N_MONITORS :] = np.nan
+    return acc
+
+
+@njit(cache=True)
+def accumulate(acc, t, aux, n, nu, o_u, o_z1, o_mon, t_late):
+    """Fold one sample into the metric accumulators (notes §7).
+
+    ``o_u``, ``o_z1``, ``o_mon`` are the offsets of the actuator force, z1 and the monitors in
+    ``aux`` (:class:`AuxLayout`).
+    """
+    z1sq = 0.0
+    for i in range(n):
+        z1sq += aux[o_z1 + i] * aux[o_z1 + i]
+    z1n = np.sqrt(z1sq)
+    acc[ACC_N_ALL] += 1.0
+    if z1n > acc[ACC_MAX_Z1_ALL]:
+        acc[ACC_MAX_Z1_ALL] = z1n
+    if aux[o_mon + 5] > 0.5:
+        acc[ACC_N_ADAPT] += 1.0
+    base = ACC_HEADER
+    late = t >= t_late
+    if late:
+        acc[ACC_SUM_Z1SQ_LATE] += z1sq
+        acc[ACC_N_LATE] += 1.0
+        if z1n > acc[ACC_MAX_Z1_LATE]:
+            acc[ACC_MAX_Z1_LATE] = z1n
+    for i in range(nu):
+        au = abs(aux[o_u + i])
+        if au > acc[base + i]:
+            acc[base + i] = au
+        if late:
+            if au > acc[base + nu + i]:
+                acc[base + nu + i] = au
+            if acc[ACC_HAS_PREV] > 0.5:
+                acc[base + 2 * nu + i] += abs(aux[o_u + i] - acc[base + 3 * nu + i])
+            acc[base + 3 * nu + i] = aux[o_u + i]
+    if late:
+        acc[ACC_HAS_PREV] = 1.0
+    om = base + 4 * nu
+    for j in range(N_MONITORS):
+        val = aux[o_mon + j]
+        if val > acc[om + j]:
+            acc[om + j] = val
+        acc[om + N_MONITORS + j] = val
