@@ -34,7 +34,7 @@ from numba import njit
 
 from .._jit.trig import sincos
 from .base import Plant, StateGroup, load_parameter_data
-from .el import el_actuator, el_output
+from .el_dynamics import el_actuator, el_output
 
 __all__ = ["ArmParameters", "arm2_plant", "load_arm_parameters"]
 

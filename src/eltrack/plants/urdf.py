@@ -38,7 +38,8 @@ from typing import Any
 import numpy as np
 
 from .base import Plant, searched
-from .el import PythonModel, model_plant
+from .el import model_plant
+from .el_python import PythonModel
 
 __all__ = [
     "ROBOTS",
