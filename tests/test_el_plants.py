@@ -384,6 +384,11 @@ def test_inertia_that_loses_definiteness_stops_the_state():
     plant = el_plant(lambda p: np.diag([1.0 - p[0], 1.0]), _zero_v, _zero_g, [0.0, 0.0])
     assert np.all(np.isfinite(plant.derivative(0.0, [0.5, 0.0, 0.0, 0.0], [1.0, 1.0])))
     assert np.all(np.isnan(plant.derivative(0.0, [1.5, 0.0, 0.0, 0.0], [1.0, 1.0])[2:]))
+    # A run stopped there (NONFINITE_PLANT) is told why: D(1.5) = diag(-0.5, 1).
+    assert plant.explain_nonfinite(0.25, [1.5, 0.0, 0.0, 0.0]) == (
+        "inertia D(p) is not positive definite at t = 0.25 s (p = [1.5, 0.0], v = [0.0, 0.0]) "
+        "(smallest eigenvalue -0.5): no acceleration solves eq. (1)"
+    )
 
 
 # --- the sinusoid reference -----------------------------------------------------------------
@@ -717,11 +722,63 @@ def test_a_compiled_model_that_goes_wrong_mid_run_stops_the_run():
     assert run_metrics(out[0])["rms_z1"] == compute_metrics(alone)["rms_z1"]
 
 
+@njit
+def _gravity_nan_past_055(p):
+    # The example's gravity (examples/user_plant.py), NaN once theta passes 0.55 rad.
+    if p[0] > 0.55:
+        return np.array([np.nan, 0.0])
+    return np.array([19.62 * p[1] * np.cos(p[0]), 19.62 * np.sin(p[0])])
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_plant_function_that_returns_nan_mid_run_is_named(compiled):
+    # Its NaN used to be fed on through the rate into the next RK4 stage, where the law's
+    # force came out NaN: "control not finite". The run now stops at the stage that called
+    # it, naming the function, that stage's time and state, and what the function returned.
+    import re
+
+    from eltrack import RBFNetwork, ranb_controller, simulate, simulate_batch
+    from eltrack.plants.base import NONFINITE_PLANT
+
+    module = load_user_module(str(EXAMPLE))
+    gravity = _gravity_nan_past_055 if compiled else _gravity_nan_past_055.py_func
+    D, V = (module.inertia_jit, module.coriolis_jit) if compiled else (module.inertia,
+                                                                      module.coriolis)  # fmt: skip
+    plant = el_plant(D, V, gravity, initial_position=[0.3, 0.8])
+    assert plant.metadata["compiled"] is compiled
+    network = RBFNetwork.uniform_box(10, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
+    controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05,
+                                 C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
+    reference = sinusoid_reference(**module.REFERENCE)
+    ds = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
+    assert ds.attrs["status_code"] == NONFINITE_PLANT
+    stop = ds.attrs["stop_time"]
+    # theta passes 0.55 rad about 0.76 s in (0.3 + 0.5 sin 0.7 t).
+    assert 0.6 < stop < 0.9 and ds.time.values[-1] == stop
+    found = re.fullmatch(
+        rf"stopped at t = {stop:.10g} s: plant not finite: gravity G\(p\) returned "
+        r"\[nan, 0\.0\] at t = (\S+) s \(p = \[(\S+), \S+\], v = \[\S+, \S+\]\)",
+        ds.attrs["status"],
+    )
+    assert found, ds.attrs["status"]
+    t_stage, theta_stage = float(found[1]), float(found[2])
+    # The stage lies in the RK4 step after the last valid sample, past the threshold; that
+    # sample's own evaluation was still below it.
+    assert stop < t_stage <= stop + 1e-3 + 1e-12
+    assert theta_stage > 0.55 >= float(ds.p.values[-1, 0])
+    assert np.isnan(ds.attrs["fault_value"])
+    if not compiled:
+        # A batch words it the same way (the same compiled driver, so the same stage).
+        (run,), _ = simulate_batch([(plant, reference, controller)], 1e-3, 2.0, threads=1)
+        assert run.status == NONFINITE_PLANT and run.stop_time == stop
+        assert ds.attrs["status"].endswith(run.error)
+
+
 def test_an_evaluate_that_skips_a_term_later_stops_the_run():
     # A PythonModel of the user's own whose evaluate stops writing G once theta > 0.55: the
     # buffer it fills is NaN at every call, so the run stops instead of reading stale memory.
     from eltrack import RBFNetwork, ranb_controller, simulate
-    from eltrack.controllers.base import NONFINITE_STATE
+    from eltrack.plants.base import NONFINITE_PLANT
     from eltrack.plants.el import PythonModel, model_plant
 
     module = load_user_module(str(EXAMPLE))
@@ -753,7 +810,9 @@ def test_an_evaluate_that_skips_a_term_later_stops_the_run():
                                  C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
     reference = sinusoid_reference(**module.REFERENCE)
     ds = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
-    assert ds.attrs["status_code"] == NONFINITE_STATE
+    # D, V and G alone are finite there: the status says the evaluation gave the NaN.
+    assert ds.attrs["status_code"] == NONFINITE_PLANT
+    assert "where D(p), V(p, v) and G(p) are finite" in ds.attrs["status"]
     assert 0.6 < ds.attrs["stop_time"] < 0.9
 
 

@@ -34,7 +34,7 @@ from .controllers.base import (
     STATUS_MESSAGES,
     Controller,
 )
-from .plants.base import Plant
+from .plants.base import NONFINITE_PLANT, NONFINITE_PLANT_MESSAGE, Plant
 from .references import Reference
 from .sim.record import AuxLayout, RawRun, step_location
 
@@ -66,7 +66,7 @@ def status_text(
     """
     if code == OK:
         return "ok"
-    what = STATUS_MESSAGES.get(code, f"status {code}")
+    what = _MESSAGES.get(code, f"status {code}")
     # Ten digits: the time of a step of a long run (1239.999 s, not 1240 s), without the
     # binary noise of k * dt.
     when = f"stopped at t = {stop_time:.10g} s"
@@ -93,13 +93,16 @@ def short_status(status: str) -> str:
     """:func:`status_text` for a terminal's table: when and why, without the offending value
     and the where (``stopped at t = 0 s: loop gain |f| >= 1``); the files keep the whole."""
     return re.split(
-        r" \(value | between t = | in the RK4 step | in the first RK4 step | at the initial state",
+        r" \(value | between t = | in the RK4 step | in the first RK4 step | at the initial state"
+        r"| returned | is not positive definite ",
         status,
         maxsplit=1,
     )[0]
 
 
-STOPS_IN_THE_LOOP = (SINGULAR_C2, LOOP_GAIN, NONFINITE_STATE, NONFINITE_CONTROL)
+_MESSAGES = {**STATUS_MESSAGES, NONFINITE_PLANT: NONFINITE_PLANT_MESSAGE}
+
+STOPS_IN_THE_LOOP = (SINGULAR_C2, LOOP_GAIN, NONFINITE_STATE, NONFINITE_CONTROL, NONFINITE_PLANT)
 """The status codes the compiled loop sets: each arises at a sample or in an RK4 step."""
 
 

@@ -33,6 +33,8 @@ import numpy as np
 from .._jit import bridge
 
 __all__ = [
+    "NONFINITE_PLANT",
+    "NONFINITE_PLANT_MESSAGE",
     "ModelUnavailableError",
     "Plant",
     "StateGroup",
@@ -43,6 +45,14 @@ __all__ = [
     "shipped_file",
     "vector",
 ]
+
+
+NONFINITE_PLANT = 7
+"""Status of a run stopped because the plant's rate was not finite at a finite state and
+force: one of its functions gave a value that is not finite (the codes 0-6 are in
+:mod:`eltrack.controllers.base`). :meth:`Plant.explain_nonfinite` names the function."""
+
+NONFINITE_PLANT_MESSAGE = "plant not finite"
 
 
 def check_factors(mass_factor: float, **others: float) -> None:
@@ -266,6 +276,43 @@ class Plant:
         v = np.empty(self.n)
         self.output(vector(x, self.state_size, "x"), self.params, p, v)
         return p, v
+
+    def explain_nonfinite(self, t: float, x: np.ndarray) -> str:
+        """Which of the plant's functions gave a value that is not finite at ``(t, x)``.
+
+        For the stop ``NONFINITE_PLANT``: evaluated once, after the run, at the stage the
+        simulator kept. With an EL view, ``D(p)``, ``V(p, v)`` and ``G(p)`` are evaluated and
+        the first that is not finite is named with its value (and an inertia that is not
+        positive definite, which has no acceleration); else the rate itself is named.
+
+        Returns
+        -------
+        str
+            E.g. ``"gravity G(p) returned [nan, 0.0] at t = 1.234 s (p = [...], v = [...])"``.
+        """
+        p, v = self.generalized(x)
+        where = f"at t = {t:.10g} s (p = {p.tolist()}, v = {v.tolist()})"
+        if self.inertia is not None:
+            try:
+                D, V, G = self.el_matrices(p, v)
+            except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
+                return f"evaluating the model {where} raised {type(exc).__name__}: {exc}"
+            for label, value in (("inertia D(p)", D), ("coriolis V(p, v)", V),
+                                 ("gravity G(p)", G)):  # fmt: skip
+                if not np.all(np.isfinite(value)):
+                    return f"{label} returned {value.tolist()} {where}"
+            smallest = float(np.linalg.eigvalsh(0.5 * (D + D.T))[0])
+            if not smallest > 0.0:
+                return (
+                    f"inertia D(p) is not positive definite {where} (smallest eigenvalue "
+                    f"{smallest:.6g}): no acceleration solves eq. (1)"
+                )
+            return (
+                f"the dynamics returned a rate that is not finite {where}, where D(p), V(p, v) "
+                "and G(p) are finite: the disturbance d(t) or the model's evaluation of its "
+                "terms gave it"
+            )
+        return f"the dynamics returned a rate that is not finite {where}"
 
     def el_matrices(self, p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
         """``(D(p), V(p, v), G(p))`` of the EL view in generalized coordinates."""

@@ -16,7 +16,7 @@ import numpy as np
 
 from .._jit import bridge
 from ..controllers.base import Controller
-from ..plants.base import Plant
+from ..plants.base import NONFINITE_PLANT, Plant
 from ..references import Reference
 from .batch_kernel import BatchRun, BatchTimings, run_batch
 from .closed_loop import ClosedLoop, build_closed_loop
@@ -159,6 +159,10 @@ def simulate_batch(
             out, timing = _one_by_one(loop, comps, dt, n_steps, record_every, late_start)
         for i, res in zip(members, out, strict=True):
             res.late_start_requested = float(late_start)
+            if res.status == NONFINITE_PLANT and res.fault_stage is not None and not res.error:
+                # As a single run words it (run_loop), from the stage the kernel kept.
+                t_stage, x_stage = float(res.fault_stage[0]), res.fault_stage[1:]
+                res.error = runs[i][0].explain_nonfinite(t_stage, x_stage)
             results[i] = res
         compile_s += timing.compile_s
         wall_s += timing.wall_s

@@ -37,6 +37,7 @@ from numba.core.caching import NullCache
 
 from .._jit.specialize import UNBOUND, specialize
 from ..controllers.base import OK
+from ..plants.base import NONFINITE_PLANT
 from .accumulators import accumulator_size, new_accumulators
 from .closed_loop import ClosedLoop, compile_driver
 from .record import RawRun, recorded_rows
@@ -51,7 +52,7 @@ WORK_ROWS = 7
 
 # Globals of the batch template, bound per closed loop by ``specialize`` (as the closed
 # loop's own drivers are).
-NY = SCRATCH = AUX = FAULT = PARALLEL = advance = UNBOUND
+NY = SCRATCH = STAGE = AUX = FAULT = PARALLEL = advance = UNBOUND
 
 
 def _batch_template(
@@ -83,7 +84,11 @@ def _batch_template(
         out_i[r, 0] = status
         out_i[r, 1] = k_next
         out_f[r, 0] = aux[FAULT] if status != 0 else 0.0
-        out_f[r, 1:] = y
+        for i in range(NY):
+            out_f[r, 1 + i] = y[i]
+        # The time and plant state of a stage whose plant rate was not finite (closed_loop).
+        for i in range(SCRATCH - STAGE):
+            out_f[r, 1 + NY + i] = scratch[STAGE + i]
 
 
 def _disk_cached(dispatcher: Any) -> bool:
@@ -114,8 +119,9 @@ def batch_kernel(loop: ClosedLoop, parallel: bool = True) -> Callable:
         out_f)``: ``P``, ``R``, ``C``, ``Y0`` one row per run; ``rec_y`` ``(runs, n_rec, ny)``
         and ``rec_aux`` ``(runs, n_rec, aux)`` receive every ``record_every``-th sample; ``acc``
         ``(runs, n_acc)`` the accumulators, initialized by the caller; ``out_i`` ``(runs, 2)``
-        the status and the number of valid samples; ``out_f`` ``(runs, 1 + ny)`` the fault
-        value and the last valid state.
+        the status and the number of valid samples; ``out_f`` ``(runs, 1 + ny + 1 + nx)`` the
+        fault value, the last valid state, and for a stop ``NONFINITE_PLANT`` the time and
+        plant state of the stage at which the plant's rate was not finite.
 
     Notes
     -----
@@ -129,6 +135,7 @@ def batch_kernel(loop: ClosedLoop, parallel: bool = True) -> Callable:
             "advance": loop.advance,
             "NY": loop.ny,
             "SCRATCH": loop.scratch_size,
+            "STAGE": loop.stage,
             "AUX": loop.layout.size,
             "FAULT": loop.layout.fault,
             "PARALLEL": bool(parallel),
@@ -194,7 +201,13 @@ class BatchRun:
         The window start the scenario asked for (the metrics name the rule they used).
     error : str
         For a run whose Python model raised (status ``MODEL_RAISED``): when, and the
-        exception, as :func:`eltrack.sim.simulate.run_loop` words it.
+        exception, as :func:`eltrack.sim.simulate.run_loop` words it; for a plant rate that
+        was not finite (``NONFINITE_PLANT``), the function that gave it
+        (:meth:`eltrack.plants.base.Plant.explain_nonfinite`, filled by
+        :func:`eltrack.sim.batch.simulate_batch`).
+    fault_stage : ndarray or None
+        With ``NONFINITE_PLANT``: ``[t, x_plant]`` of the stage at which the rate was not
+        finite.
     """
 
     status: int
@@ -211,6 +224,7 @@ class BatchRun:
     rec_aux: np.ndarray | None = None
     late_start_requested: float | None = None
     error: str = ""
+    fault_stage: np.ndarray | None = None
 
     @property
     def stop_time(self) -> float:
@@ -364,7 +378,7 @@ def run_batch(
     # thread (a compiled user model's) ends that run's iteration, and numba may not report it
     # at all (seen, with an earlier route for Python models: status 0, no sample, no error).
     out_i = np.full((runs, 2), UNFINISHED, dtype=np.int64)
-    out_f = np.zeros((runs, 1 + loop.ny))
+    out_f = np.zeros((runs, 1 + loop.ny + loop.scratch_size - loop.stage))
     steps = np.int64(n_steps)
     stride64 = np.int64(stride)
 
@@ -459,7 +473,10 @@ def run_batch(
                 k_done=int(out_i[r, 1]),
                 fault_value=float(out_f[r, 0]),
                 acc=acc[r].copy(),
-                y_final=out_f[r, 1:].copy(),
+                y_final=out_f[r, 1 : 1 + loop.ny].copy(),
+                fault_stage=(
+                    out_f[r, 1 + loop.ny :].copy() if out_i[r, 0] == NONFINITE_PLANT else None
+                ),
                 n_steps=int(n_steps),
                 dt=float(dt),
                 late_start=float(t_late),

@@ -28,7 +28,7 @@ from .._jit.borrow import borrow
 from .._jit.specialize import UNBOUND, cacheable, reaches_only, specialize
 from .._jit.stack import stack_array
 from ..controllers.base import NONFINITE_CONTROL, NONFINITE_STATE, OK, Controller
-from ..plants.base import Plant
+from ..plants.base import NONFINITE_PLANT, Plant
 from ..references import Reference
 from .accumulators import accumulate
 from .record import AuxLayout
@@ -53,6 +53,9 @@ class ClosedLoop:
         Layout of ``aux``.
     nx, nc, scratch_size : int
         Plant and controller state sizes, scratch length.
+    stage : int
+        Offset in the scratch of the time and plant state ``(t, x)`` of the stage at which
+        the plant's rate was not finite (status ``NONFINITE_PLANT``).
     compiled : bool
         Whether the kernels are numba-compiled.
     """
@@ -64,6 +67,7 @@ class ClosedLoop:
     nx: int
     nc: int
     scratch_size: int
+    stage: int
     compiled: bool
 
     @property
@@ -180,7 +184,7 @@ def compile_driver(
 
 
 # Globals of the driver templates below, bound per composition by ``specialize``.
-N = NU = NX = NY = O_REF = O_OUT = OUT_SIZE = O_P = O_U = O_Z1 = O_MON = FAULT = UNBOUND
+N = NU = NX = NY = O_REF = O_OUT = OUT_SIZE = O_P = O_U = O_Z1 = O_MON = FAULT = O_STAGE = UNBOUND
 plant_rhs = plant_output = plant_actuator = reference_kernel = controller_kernel = UNBOUND
 controller_monitor = UNBOUND
 rhs = sample = step = keep_last = borrow_fn = accumulate_fn = plant_state = stack_x = UNBOUND
@@ -233,6 +237,22 @@ def _rhs_template(t, y, ydot, args):
                 break
         return NONFINITE_CONTROL
     plant_rhs(t, x, tau, P, ydot[0:NX])
+    # At a finite state and force, a plant rate that is not finite is the plant's: one of its
+    # functions gave it (stopped here, it is not fed on to show up as the next stage's force).
+    # The stage's time and plant state go to the scratch's tail, for the stop's message
+    # (Plant.explain_nonfinite); the same branch-free test first.
+    bad = False
+    for i in range(NX):
+        bad |= not np.isfinite(ydot[i])
+    if bad:
+        for i in range(NX):
+            if not np.isfinite(ydot[i]):
+                aux[FAULT] = ydot[i]
+                break
+        scratch[O_STAGE] = t
+        for i in range(NX):
+            scratch[O_STAGE + 1 + i] = x[i]
+        return NONFINITE_PLANT
     return 0
 
 
@@ -366,7 +386,10 @@ _RHS_KERNELS = ("plant_rhs", "plant_output", "reference_kernel", "controller_ker
 @lru_cache(maxsize=64)
 def _build(kernels, n, nu, nx, nc, work_size, compiled):
     layout = AuxLayout(n, nu)
-    scratch_size = max(work_size, 1)
+    # The controller's work, then the time and plant state of a stage whose plant rate was
+    # not finite (written only then).
+    stage = max(work_size, 1)
+    scratch_size = stage + 1 + nx
     if not compiled:
         kernels = tuple(_python_version(k) for k in kernels)
     space: dict[str, Any] = dict(zip(_KERNEL_NAMES, kernels, strict=True))
@@ -383,6 +406,7 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled):
         O_Z1=layout.z1.start,
         O_MON=layout.monitors.start,
         FAULT=layout.fault,
+        O_STAGE=stage,
         borrow_fn=borrow if compiled else _identity,
         accumulate_fn=accumulate if compiled else accumulate.py_func,
     )
@@ -430,5 +454,6 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled):
         nx=nx,
         nc=nc,
         scratch_size=scratch_size,
+        stage=stage,
         compiled=compiled,
     )

@@ -160,5 +160,7 @@ class RawRun:
     late_start_requested: float
     sim_wall_s: float
     compile_s: float
-    error: str = ""  # with MODEL_RAISED: the exception, as its type and message
+    # With MODEL_RAISED: the exception, as its type and message; with NONFINITE_PLANT: the
+    # plant's function that gave the value, the time and its output.
+    error: str = ""
     interrupted: bool = False  # a Ctrl-C came while the steps ran (status INTERRUPTED if early)

@@ -15,7 +15,7 @@ import numpy as np
 from .._jit import bridge
 from ..controllers.base import INTERRUPTED, MODEL_RAISED, OK, Controller
 from ..interrupts import stop_requests
-from ..plants.base import Plant
+from ..plants.base import NONFINITE_PLANT, Plant
 from ..references import Reference
 from .accumulators import new_accumulators
 from .closed_loop import ClosedLoop, build_closed_loop, compile_driver
@@ -178,6 +178,11 @@ def run_loop(
         n_valid += 1
         times = np.append(times, last * dt)
     fault = float(aux[loop.layout.fault]) if status not in outside_kernel else 0.0
+    if status == NONFINITE_PLANT:
+        # The stage at which the plant's rate was not finite, kept by the kernel: the plant
+        # names the function that gave it (evaluated once, here, not in the loop).
+        stage = scratch[loop.stage : loop.stage + 1 + loop.nx]
+        error = plant.explain_nonfinite(float(stage[0]), stage[1:].copy())
     return RawRun(
         time=times,
         y=rec_y[:n_valid],
