@@ -376,3 +376,32 @@ def test_the_step_count_rule_is_the_simulators_own():
         steps_for(1e308, 1e-3)
     with pytest.raises(ValueError, match="horizon: 1.0005 is not a positive multiple of dt"):
         steps_for(1.0005, 1e-3)
+
+
+def test_the_record_size_is_what_a_run_records(monkeypatch):
+    # One count of the recorded bytes (sim.record.record_bytes) for the run's own limit and
+    # the scenario's precheck, which counted 6n + nu + 9 aux values a sample where the kernel
+    # records 8n + nu + 9 (p and v ride along).
+    from eltrack import Scenario, ScenarioError
+    from eltrack.sim import simulate as simulate_module
+    from eltrack.sim.record import AuxLayout, record_bytes
+    from eltrack.sim.simulate import run
+
+    sc = load_scenario("paper_usv", {"simulation.horizon": 0.5, "simulation.record_every": 7})
+    plant, reference, controller = sc.build()
+    n, nu = plant.n, plant.actuator_size
+    assert AuxLayout(n, nu).size == 8 * n + nu + len(MONITORS) + 1
+    needed = record_bytes(n, nu, plant.state_size, controller.state_size, 500, 7)
+    raw = run(plant, reference, controller, dt=1e-3, horizon=0.5, record_every=7)
+    # The arrays the driver allocated (what the records are views of).
+    assert raw.y.base is not None and raw.aux.base is not None
+    assert raw.y.base.nbytes + raw.aux.base.nbytes == needed
+    # Both checks refuse one byte over their limit and accept it exactly.
+    monkeypatch.setitem(Scenario.build.__globals__, "MAX_RECORD_BYTES", needed - 1)
+    with pytest.raises(ScenarioError, match="simulation.record_every: the recorded series"):
+        sc.build()
+    monkeypatch.setitem(Scenario.build.__globals__, "MAX_RECORD_BYTES", needed)
+    sc.build()
+    monkeypatch.setattr(simulate_module, "MAX_RECORD_BYTES", needed - 1)
+    with pytest.raises(ValueError, match="simulation.record_every: the recorded series"):
+        run(plant, reference, controller, dt=1e-3, horizon=0.5, record_every=7)
