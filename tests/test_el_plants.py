@@ -778,7 +778,7 @@ def test_an_evaluate_that_skips_a_term_later_stops_the_run():
     # A PythonModel of the user's own whose evaluate stops writing G once theta > 0.55: the
     # buffer it fills is NaN at every call, so the run stops instead of reading stale memory.
     from eltrack import RBFNetwork, ranb_controller, simulate
-    from eltrack.plants.base import NONFINITE_PLANT
+    from eltrack.controllers.base import NONFINITE_STATE
     from eltrack.plants.el import PythonModel, model_plant
 
     module = load_user_module(str(EXAMPLE))
@@ -810,9 +810,9 @@ def test_an_evaluate_that_skips_a_term_later_stops_the_run():
                                  C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
     reference = sinusoid_reference(**module.REFERENCE)
     ds = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
-    # D, V and G alone are finite there: the status says the evaluation gave the NaN.
-    assert ds.attrs["status_code"] == NONFINITE_PLANT
-    assert "where D(p), V(p, v) and G(p) are finite" in ds.attrs["status"]
+    # D, V and G alone are finite there (its evaluate, not a function, leaves the NaN): the
+    # rate's NaN is the state's.
+    assert ds.attrs["status_code"] == NONFINITE_STATE
     assert 0.6 < ds.attrs["stop_time"] < 0.9
 
 

@@ -48,9 +48,10 @@ __all__ = [
 
 
 NONFINITE_PLANT = 7
-"""Status of a run stopped because the plant's rate was not finite at a finite state and
-force: one of its functions gave a value that is not finite (the codes 0-6 are in
-:mod:`eltrack.controllers.base`). :meth:`Plant.explain_nonfinite` names the function."""
+"""Status of a run stopped because one of the plant's functions gave a value that is not
+finite at a finite state and force (the codes 0-6 are in :mod:`eltrack.controllers.base`):
+the closed loop stops where the plant's rate is not finite, and
+:meth:`Plant.explain_nonfinite` names the function (else the stop is ``NONFINITE_STATE``)."""
 
 NONFINITE_PLANT_MESSAGE = "plant not finite"
 
@@ -277,42 +278,40 @@ class Plant:
         self.output(vector(x, self.state_size, "x"), self.params, p, v)
         return p, v
 
-    def explain_nonfinite(self, t: float, x: np.ndarray) -> str:
-        """Which of the plant's functions gave a value that is not finite at ``(t, x)``.
+    def explain_nonfinite(self, t: float, x: np.ndarray) -> str | None:
+        """Which of the plant's functions gives a value that is not finite at ``(t, x)``.
 
         For the stop ``NONFINITE_PLANT``: evaluated once, after the run, at the stage the
-        simulator kept. With an EL view, ``D(p)``, ``V(p, v)`` and ``G(p)`` are evaluated and
-        the first that is not finite is named with its value (and an inertia that is not
-        positive definite, which has no acceleration); else the rate itself is named.
+        simulator kept. The EL view's ``D(p)``, ``V(p, v)`` and ``G(p)`` are evaluated and the
+        first that is not finite is named with its value; an inertia that is not positive
+        definite (no acceleration solves eq. 1) is named too.
 
         Returns
         -------
-        str
-            E.g. ``"gravity G(p) returned [nan, 0.0] at t = 1.234 s (p = [...], v = [...])"``.
+        str or None
+            E.g. ``"gravity G(p) returned [nan, 0.0] at t = 1.234 s (p = [...], v = [...])"``;
+            None when every function is finite there (a rate that overflowed on a diverging
+            state, say; the simulator then reports the state as not finite) or the plant has
+            no EL view.
         """
+        if self.inertia is None:
+            return None
         p, v = self.generalized(x)
         where = f"at t = {t:.10g} s (p = {p.tolist()}, v = {v.tolist()})"
-        if self.inertia is not None:
-            try:
-                D, V, G = self.el_matrices(p, v)
-            except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
-                return f"evaluating the model {where} raised {type(exc).__name__}: {exc}"
-            for label, value in (("inertia D(p)", D), ("coriolis V(p, v)", V),
-                                 ("gravity G(p)", G)):  # fmt: skip
-                if not np.all(np.isfinite(value)):
-                    return f"{label} returned {value.tolist()} {where}"
-            smallest = float(np.linalg.eigvalsh(0.5 * (D + D.T))[0])
-            if not smallest > 0.0:
-                return (
-                    f"inertia D(p) is not positive definite {where} (smallest eigenvalue "
-                    f"{smallest:.6g}): no acceleration solves eq. (1)"
-                )
+        try:
+            D, V, G = self.el_matrices(p, v)
+        except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
+            return f"evaluating the model {where} raised {type(exc).__name__}: {exc}"
+        for label, value in (("inertia D(p)", D), ("coriolis V(p, v)", V), ("gravity G(p)", G)):
+            if not np.all(np.isfinite(value)):
+                return f"{label} returned {value.tolist()} {where}"
+        smallest = float(np.linalg.eigvalsh(0.5 * (D + D.T))[0])
+        if not smallest > 0.0:
             return (
-                f"the dynamics returned a rate that is not finite {where}, where D(p), V(p, v) "
-                "and G(p) are finite: the disturbance d(t) or the model's evaluation of its "
-                "terms gave it"
+                f"inertia D(p) is not positive definite {where} (smallest eigenvalue "
+                f"{smallest:.6g}): no acceleration solves eq. (1)"
             )
-        return f"the dynamics returned a rate that is not finite {where}"
+        return None
 
     def el_matrices(self, p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
         """``(D(p), V(p, v), G(p))`` of the EL view in generalized coordinates."""

@@ -20,7 +20,7 @@ from ..plants.base import NONFINITE_PLANT, Plant
 from ..references import Reference
 from .batch_kernel import BatchRun, BatchTimings, run_batch
 from .closed_loop import ClosedLoop, build_closed_loop
-from .simulate import late_window_start, run_loop, steps_for
+from .simulate import late_window_start, plant_stop, run_loop, steps_for
 
 __all__ = ["BatchRun", "BatchTimings", "run_batch", "simulate_batch"]
 
@@ -159,10 +159,9 @@ def simulate_batch(
             out, timing = _one_by_one(loop, comps, dt, n_steps, record_every, late_start)
         for i, res in zip(members, out, strict=True):
             res.late_start_requested = float(late_start)
-            if res.status == NONFINITE_PLANT and res.fault_stage is not None and not res.error:
+            if res.status == NONFINITE_PLANT and res.fault_stage is not None:
                 # As a single run words it (run_loop), from the stage the kernel kept.
-                t_stage, x_stage = float(res.fault_stage[0]), res.fault_stage[1:]
-                res.error = runs[i][0].explain_nonfinite(t_stage, x_stage)
+                res.status, res.error = plant_stop(runs[i][0], res.fault_stage)
             results[i] = res
         compile_s += timing.compile_s
         wall_s += timing.wall_s

@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from .._jit import bridge
-from ..controllers.base import INTERRUPTED, MODEL_RAISED, OK, Controller
+from ..controllers.base import INTERRUPTED, MODEL_RAISED, NONFINITE_STATE, OK, Controller
 from ..interrupts import stop_requests
 from ..plants.base import NONFINITE_PLANT, Plant
 from ..references import Reference
@@ -24,6 +24,7 @@ from .record import RawRun, record_bytes, recorded_rows, step_location
 __all__ = [
     "MAX_RECORD_BYTES",
     "late_window_start",
+    "plant_stop",
     "run",
     "run_loop",
     "steps_for",
@@ -66,6 +67,18 @@ def late_window_start(horizon: float, late_start: float = 20.0) -> float:
     """Start of the steady-state window of notes §7: ``late_start`` (20 s), or the last half
     of the run when ``T <= late_start`` (at T = 20 s exactly, [20 s, T] would be one sample)."""
     return late_start if horizon > late_start else 0.5 * horizon
+
+
+def plant_stop(plant: Plant, stage: np.ndarray) -> tuple[int, str]:
+    """Status and text of a stop at which the plant's rate was not finite.
+
+    ``stage`` is ``[t, x_plant]`` of the RK4 stage the kernel kept. The plant names the
+    function that gave the value (evaluated once, here, not in the loop): ``NONFINITE_PLANT``
+    with that text. When none does (a rate that overflowed on a diverging state), the stop is
+    the state's: ``NONFINITE_STATE``, worded from its fault value.
+    """
+    text = plant.explain_nonfinite(float(stage[0]), np.array(stage[1:]))
+    return (NONFINITE_STATE, "") if text is None else (NONFINITE_PLANT, text)
 
 
 def run_loop(
@@ -179,10 +192,8 @@ def run_loop(
         times = np.append(times, last * dt)
     fault = float(aux[loop.layout.fault]) if status not in outside_kernel else 0.0
     if status == NONFINITE_PLANT:
-        # The stage at which the plant's rate was not finite, kept by the kernel: the plant
-        # names the function that gave it (evaluated once, here, not in the loop).
         stage = scratch[loop.stage : loop.stage + 1 + loop.nx]
-        error = plant.explain_nonfinite(float(stage[0]), stage[1:].copy())
+        status, error = plant_stop(plant, stage)
     return RawRun(
         time=times,
         y=rec_y[:n_valid],
