@@ -774,6 +774,32 @@ def test_a_plant_function_that_returns_nan_mid_run_is_named(compiled):
         assert ds.attrs["status"].endswith(run.error)
 
 
+def test_a_disturbance_that_returns_nan_mid_run_is_named():
+    # d(t) is no function of the state: NaN from t = 0.5 s on, where D, V and G are finite.
+    from eltrack import RBFNetwork, ranb_controller, simulate
+    from eltrack.plants.base import NONFINITE_PLANT
+
+    module = load_user_module(str(EXAMPLE))
+
+    def disturbance(t):
+        return np.array([np.nan, 0.0]) if t >= 0.5 else module.disturbance(t)
+
+    plant = el_plant(module.inertia, module.coriolis, module.gravity, [0.3, 0.8],
+                     disturbance=disturbance)  # fmt: skip
+    network = RBFNetwork.uniform_box(10, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
+    controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05,
+                                 C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
+    reference = sinusoid_reference(**module.REFERENCE)
+    ds = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
+    assert ds.attrs["status_code"] == NONFINITE_PLANT
+    # The first stage at t >= 0.5 s is the sample at 0.5 s itself: the run keeps 0.499 s.
+    assert ds.attrs["stop_time"] == pytest.approx(0.499, abs=1e-12)
+    assert ds.attrs["status"].startswith(
+        "stopped at t = 0.499 s: plant not finite: disturbance d(t) returned [nan, 0.0] at "
+        "t = 0.5 s (p = ["
+    )
+
+
 def test_an_evaluate_that_skips_a_term_later_stops_the_run():
     # A PythonModel of the user's own whose evaluate stops writing G once theta > 0.55: the
     # buffer it fills is NaN at every call, so the run stops instead of reading stale memory.

@@ -39,6 +39,7 @@ from numba.extending import intrinsic
 
 __all__ = [
     "CORIOLIS",
+    "DISTURBANCE",
     "EVALUATE",
     "GRAVITY",
     "INERTIA",
@@ -56,13 +57,13 @@ __all__ = [
 ]
 
 # What the kernel asks for; the callback's first argument.
-EVALUATE, INERTIA, CORIOLIS, GRAVITY = range(4)
+EVALUATE, INERTIA, CORIOLIS, GRAVITY, DISTURBANCE = range(5)
 
 _PROTOTYPE = ctypes.CFUNCTYPE(
     ctypes.c_int,
-    ctypes.c_int64,  # what: EVALUATE, INERTIA, CORIOLIS or GRAVITY
+    ctypes.c_int64,  # what: EVALUATE, INERTIA, CORIOLIS, GRAVITY or DISTURBANCE
     ctypes.c_double,  # the model's key
-    ctypes.c_double,  # t (EVALUATE) or the view's uncertainty factor
+    ctypes.c_double,  # t (EVALUATE, DISTURBANCE) or the view's uncertainty factor
     ctypes.c_void_p,  # x (EVALUATE) or p
     ctypes.c_void_p,  # v (CORIOLIS)
     ctypes.c_void_p,  # buf (EVALUATE) or the view's output
@@ -128,6 +129,8 @@ def _dispatch(what: int, key: float, s: float, a: int, b: int, out: int) -> int:
             model.coriolis_into(_view(a, n), _view(b, n), s, _view(out, n * n))
         elif what == GRAVITY:
             model.gravity_into(_view(a, n), s, _view(out, n))
+        elif what == DISTURBANCE:
+            model.disturbance_into(s, _view(out, n))
         else:  # pragma: no cover - the kernels pass the constants above
             raise RuntimeError(f"unknown model call {what}")
     except BaseException as exc:  # noqa: BLE001 - a user's model may raise anything

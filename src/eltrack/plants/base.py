@@ -197,6 +197,9 @@ class Plant:
         The designer's nominal guess of ``C2 = D0^-1``; the default ``Ĉ2(0)`` (notes §5).
     inertia, coriolis, gravity : numba dispatchers or None
         The EL view in generalized coordinates (see module docstring).
+    disturbance : numba dispatcher or None
+        ``disturbance(t, params, d)``: a user's own ``d(t)`` of eq. (1) (the parametric part
+        is not in it), evaluated only to explain a stop (:meth:`explain_nonfinite`).
     nominal : Plant or None
         The same plant with its nominal (un-perturbed) parameters and no disturbance, for
         model-based baselines.
@@ -220,6 +223,7 @@ class Plant:
     inertia: Any = None
     coriolis: Any = None
     gravity: Any = None
+    disturbance: Any = None
     nominal: Plant | None = None
     metadata: dict = field(default_factory=dict)
 
@@ -282,9 +286,9 @@ class Plant:
         """Which of the plant's functions gives a value that is not finite at ``(t, x)``.
 
         For the stop ``NONFINITE_PLANT``: evaluated once, after the run, at the stage the
-        simulator kept. The EL view's ``D(p)``, ``V(p, v)`` and ``G(p)`` are evaluated and the
-        first that is not finite is named with its value; an inertia that is not positive
-        definite (no acceleration solves eq. 1) is named too.
+        simulator kept. The EL view's ``D(p)``, ``V(p, v)``, ``G(p)`` and the user's ``d(t)``
+        are evaluated and the first that is not finite is named with its value; an inertia
+        that is not positive definite (no acceleration solves eq. 1) is named too.
 
         Returns
         -------
@@ -302,7 +306,16 @@ class Plant:
             D, V, G = self.el_matrices(p, v)
         except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
             return f"evaluating the model {where} raised {type(exc).__name__}: {exc}"
-        for label, value in (("inertia D(p)", D), ("coriolis V(p, v)", V), ("gravity G(p)", G)):
+        terms = [("inertia D(p)", D), ("coriolis V(p, v)", V), ("gravity G(p)", G)]
+        if self.disturbance is not None:
+            d = np.empty(self.n)
+            try:
+                with bridge.reraised():
+                    self.disturbance(float(t), self.params, d)
+            except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
+                return f"evaluating the disturbance {where} raised {type(exc).__name__}: {exc}"
+            terms.append(("disturbance d(t)", d))
+        for label, value in terms:
             if not np.all(np.isfinite(value)):
                 return f"{label} returned {value.tolist()} {where}"
         smallest = float(np.linalg.eigvalsh(0.5 * (D + D.T))[0])

@@ -116,7 +116,7 @@ def _assemble(
     model: PythonModel | None = None,
 ) -> Plant:
     """The plant and its nominal twin; ``model``: a Python model, called through the bridge."""
-    rhs, inertia_kernel, coriolis_kernel, gravity_kernel = kernels
+    rhs, inertia_kernel, coriolis_kernel, gravity_kernel, disturbance_kernel = kernels
     coords = tuple(coordinates) if coordinates else tuple(f"q{i + 1}" for i in range(n))
     units = tuple(coordinate_units) if coordinate_units else ("1",) * n
     forces = tuple(actuator_units) if actuator_units else ("1",) * n
@@ -146,6 +146,7 @@ def _assemble(
         inertia=inertia_kernel,
         coriolis=coriolis_kernel,
         gravity=gravity_kernel,
+        disturbance=disturbance_kernel,
     )
     meta = dict(metadata or {})
     no_disturbance = sinusoidal_disturbance(n)

@@ -194,6 +194,21 @@ def _gravity_inplace_template(p, params, out):
         out[i] *= f
 
 
+def _disturbance_template(t, params, out):
+    """The plant's ``disturbance`` kernel: the user's ``d(t)`` (without the parametric part)."""
+    d = user_disturbance(t)
+    _check_disturbance(d, N)
+    for i in range(N):
+        out[i] = d[i]
+
+
+def _disturbance_inplace_template(t, params, out):
+    """:func:`_disturbance_template` for a function that writes into ``out``."""
+    user_disturbance(t, out)
+
+
+_DISTURBANCE_TEMPLATES = {"return": _disturbance_template, "inplace": _disturbance_inplace_template}
+
 _TEMPLATES = {
     # form: (fill, fill with disturbance, inertia, coriolis, gravity)
     "return": (_fill_template, _fill_disturbed_template, _inertia_template,
@@ -252,7 +267,11 @@ def _names(names: list[str]) -> str:
 def compiled_kernels(
     inertia: Any, coriolis: Any, gravity: Any, disturbance: Any, n: int, form: str
 ) -> tuple[Any, ...]:
-    """Kernels around jitted user functions; cached so that one model compiles once."""
+    """Kernels around jitted user functions; cached so that one model compiles once.
+
+    Returns ``(rhs, inertia, coriolis, gravity, disturbance)``, the last None without a
+    ``disturbance`` function.
+    """
     functions = [inertia, coriolis, gravity] + ([disturbance] if disturbance is not None else [])
     cache = cacheable(tuple(functions))
     space: dict[str, Any] = dict(
@@ -269,6 +288,11 @@ def compiled_kernels(
     if disturbance is not None:
         space["user_disturbance"] = disturbance
         space["fill_terms"] = njit(cache=cache)(specialize(fill_disturbed, space))
-    return tuple(
+    kernels = tuple(
         njit(cache=cache)(specialize(template, space)) for template in (_rhs_template, *views)
     )
+    # d(t) alone, evaluated only to explain a stop (Plant.explain_nonfinite): compiled on
+    # that first call.
+    if disturbance is None:
+        return (*kernels, None)
+    return (*kernels, njit(cache=cache)(specialize(_DISTURBANCE_TEMPLATES[form], space)))

@@ -25,6 +25,7 @@ __all__ = [
     "PYTHON_MODEL_KERNELS",
     "PythonModel",
     "python_model_coriolis",
+    "python_model_disturbance",
     "python_model_gravity",
     "python_model_inertia",
     "python_model_rhs",
@@ -116,6 +117,14 @@ class PythonModel:
         p = np.array(p)
         G = _checked(self.gravity(p), (self.n,), self.name, "gravity", p=p)
         out[:] = factor * G
+
+    def disturbance_into(self, t: float, out: np.ndarray) -> None:
+        """``out = d(t)``, the model's own disturbance (zero without one), the plant's
+        ``disturbance`` kernel."""
+        if self.has_disturbance:
+            out[:] = _checked(self.disturbance(t), (self.n,), self.name, "disturbance", t=t)
+        else:
+            out[:] = 0.0
 
 
 def _checked(
@@ -261,6 +270,15 @@ def _python_model_gravity_template(p, params, out):
         out[i] = res[i]
 
 
+def _python_model_disturbance_template(t, params, out):
+    """``d(t)`` of a Python model (its own, without the parametric part)."""
+    n = out.shape[0]
+    res = np.full(n, np.nan)
+    _nan_unless(bridge.call_model(params, bridge.DISTURBANCE, t, res, res, res), res)
+    for i in range(n):
+        out[i] = res[i]
+
+
 # One set of compiled kernels for every Python model: each plant's parameters say which model.
 # Specialized over nothing, for the digest of what they reach in their names
 # (eltrack._jit.specialize): numba checks only the stamp of this file, and an edit of the
@@ -272,8 +290,13 @@ PYTHON_MODEL_KERNELS = tuple(
         _python_model_inertia_template,
         _python_model_coriolis_template,
         _python_model_gravity_template,
+        _python_model_disturbance_template,
     )
 )
-python_model_rhs, python_model_inertia, python_model_coriolis, python_model_gravity = (
-    PYTHON_MODEL_KERNELS
-)
+(
+    python_model_rhs,
+    python_model_inertia,
+    python_model_coriolis,
+    python_model_gravity,
+    python_model_disturbance,
+) = PYTHON_MODEL_KERNELS
