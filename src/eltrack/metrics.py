@@ -1,7 +1,7 @@
 """The metrics of a run (defined in docs/metrics.md), from the accumulators the kernel fills.
 
 The kernel folds every sample (not only the recorded ones) into a small accumulator array
-(:func:`eltrack.sim.closed_loop.accumulate`); this module turns those sums into the named
+(:func:`eltrack.sim.accumulators.accumulate`); this module turns those sums into the named
 metrics, so a decimated series never biases the chattering index or the RMS.
 
 ``rms_z1`` is the paper's ‖z1‖, a norm over every coordinate whatever its unit (metres and
@@ -23,7 +23,7 @@ import xarray as xr
 from .atomic import atomic_path
 from .controllers.base import MONITORS
 from .result import component_units
-from .sim.closed_loop import (
+from .sim.accumulators import (
     ACC_HAS_PREV,
     ACC_HEADER,
     ACC_MAX_Z1_ALL,

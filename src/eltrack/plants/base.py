@@ -33,6 +33,8 @@ import numpy as np
 from .._jit import bridge
 
 __all__ = [
+    "NONFINITE_PLANT",
+    "NONFINITE_PLANT_MESSAGE",
     "ModelUnavailableError",
     "Plant",
     "StateGroup",
@@ -43,6 +45,15 @@ __all__ = [
     "shipped_file",
     "vector",
 ]
+
+
+NONFINITE_PLANT = 7
+"""Status of a run stopped because one of the plant's functions gave a value that is not
+finite at a finite state and force (the codes 0-6 are in :mod:`eltrack.controllers.base`):
+the closed loop stops where the plant's rate is not finite, and
+:meth:`Plant.explain_nonfinite` names the function (else the stop is ``NONFINITE_STATE``)."""
+
+NONFINITE_PLANT_MESSAGE = "plant not finite"
 
 
 def check_factors(mass_factor: float, **others: float) -> None:
@@ -186,6 +197,9 @@ class Plant:
         The designer's nominal guess of ``C2 = D0^-1``; the default ``Ĉ2(0)`` (notes §5).
     inertia, coriolis, gravity : numba dispatchers or None
         The EL view in generalized coordinates (see module docstring).
+    disturbance : numba dispatcher or None
+        ``disturbance(t, params, d)``: a user's own ``d(t)`` of eq. (1) (the parametric part
+        is not in it), evaluated only to explain a stop (:meth:`explain_nonfinite`).
     nominal : Plant or None
         The same plant with its nominal (un-perturbed) parameters and no disturbance, for
         model-based baselines.
@@ -209,6 +223,7 @@ class Plant:
     inertia: Any = None
     coriolis: Any = None
     gravity: Any = None
+    disturbance: Any = None
     nominal: Plant | None = None
     metadata: dict = field(default_factory=dict)
 
@@ -266,6 +281,50 @@ class Plant:
         v = np.empty(self.n)
         self.output(vector(x, self.state_size, "x"), self.params, p, v)
         return p, v
+
+    def explain_nonfinite(self, t: float, x: np.ndarray) -> str | None:
+        """Which of the plant's functions gives a value that is not finite at ``(t, x)``.
+
+        For the stop ``NONFINITE_PLANT``: evaluated once, after the run, at the stage the
+        simulator kept. The EL view's ``D(p)``, ``V(p, v)``, ``G(p)`` and the user's ``d(t)``
+        are evaluated and the first that is not finite is named with its value; an inertia
+        that is not positive definite (no acceleration solves eq. 1) is named too.
+
+        Returns
+        -------
+        str or None
+            E.g. ``"gravity G(p) returned [nan, 0.0] at t = 1.234 s (p = [...], v = [...])"``;
+            None when every function is finite there (a rate that overflowed on a diverging
+            state, say; the simulator then reports the state as not finite) or the plant has
+            no EL view.
+        """
+        if self.inertia is None:
+            return None
+        p, v = self.generalized(x)
+        where = f"at t = {t:.10g} s (p = {p.tolist()}, v = {v.tolist()})"
+        try:
+            D, V, G = self.el_matrices(p, v)
+        except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
+            return f"evaluating the model {where} raised {type(exc).__name__}: {exc}"
+        terms = [("inertia D(p)", D), ("coriolis V(p, v)", V), ("gravity G(p)", G)]
+        if self.disturbance is not None:
+            d = np.empty(self.n)
+            try:
+                with bridge.reraised():
+                    self.disturbance(float(t), self.params, d)
+            except Exception as exc:  # noqa: BLE001 - a user's model may raise anything
+                return f"evaluating the disturbance {where} raised {type(exc).__name__}: {exc}"
+            terms.append(("disturbance d(t)", d))
+        for label, value in terms:
+            if not np.all(np.isfinite(value)):
+                return f"{label} returned {value.tolist()} {where}"
+        smallest = float(np.linalg.eigvalsh(0.5 * (D + D.T))[0])
+        if not smallest > 0.0:
+            return (
+                f"inertia D(p) is not positive definite {where} (smallest eigenvalue "
+                f"{smallest:.6g}): no acceleration solves eq. (1)"
+            )
+        return None
 
     def el_matrices(self, p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
         """``(D(p), V(p, v), G(p))`` of the EL view in generalized coordinates."""
