@@ -732,9 +732,9 @@ def _gravity_nan_past_055(p):
 
 @pytest.mark.parametrize("compiled", [False, True])
 def test_a_plant_function_that_returns_nan_mid_run_is_named(compiled):
-    # Its NaN used to be fed on through the rate into the next RK4 stage, where the law's
-    # force came out NaN: "control not finite". The run now stops at the stage that called
-    # it, naming the function, that stage's time and state, and what the function returned.
+    # Fed on through the rate, the NaN would reach the law at the next RK4 stage and read as
+    # "control not finite": the run stops at the stage that called the function, naming it,
+    # that stage's time and state, and what it returned.
     import re
 
     from eltrack import RBFNetwork, ranb_controller, simulate, simulate_batch
