@@ -231,7 +231,10 @@ def _writing(out: Path) -> Iterator[None]:
 def _interrupted(where: str, kept: str) -> typer.Exit:
     # Ctrl-C while runs stepped: what they had done is written by then (a second Ctrl-C while
     # writing ends the command; each file is whole or absent).
-    err_console.print(f"[bold yellow]interrupted[/] {escape(where)}: {kept}", highlight=False)
+    # Soft-wrapped, like every error: a path broken at the terminal's edge cannot be copied.
+    err_console.print(
+        f"[bold yellow]interrupted[/] {escape(where)}: {kept}", highlight=False, soft_wrap=True
+    )
     return typer.Exit(EXIT_INTERRUPTED)
 
 
