@@ -9,12 +9,12 @@ import pytest
 from rounding import assert_close, assert_metrics_close
 
 from eltrack import load_scenario, simulate
-from eltrack.controllers.base import LOOP_GAIN, NONFINITE_CONTROL, NONFINITE_STATE, OK
 from eltrack.metrics import METRIC_NAMES, compute_metrics, run_metrics
 from eltrack.result import make_dataset
 from eltrack.sim.batch import run_batch, simulate_batch
 from eltrack.sim.closed_loop import build_closed_loop
 from eltrack.sim.simulate import run_loop
+from eltrack.status import LOOP_GAIN, NONFINITE_CONTROL, NONFINITE_STATE, OK
 
 HORIZON = 2.0
 DT = 1e-3
@@ -256,8 +256,8 @@ def test_a_run_whose_model_raises_is_a_run_of_its_own(threads):
     # time, and only the run whose model raised stops; the other is the single run, exactly.
     from pathlib import Path
 
-    from eltrack.controllers.base import MODEL_RAISED
     from eltrack.plants.user import load_user_module
+    from eltrack.status import MODEL_RAISED
 
     root = Path(__file__).parents[1]
     example = load_user_module(str(root / "examples/user_plant.py"))

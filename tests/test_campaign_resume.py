@@ -23,8 +23,8 @@ from eltrack.campaign import (
 )
 from eltrack.campaign.report import write_runs_csv
 from eltrack.cli import app
-from eltrack.controllers.base import OK
 from eltrack.interrupts import Interrupted
+from eltrack.status import OK
 
 
 @pytest.fixture(scope="module")

@@ -26,10 +26,10 @@ from eltrack.campaign import (
     run_campaign,
 )
 from eltrack.cli import app
-from eltrack.controllers.base import OK
 from eltrack.experiment import run_scenario
 from eltrack.metrics import METRIC_NAMES, compute_metrics
 from eltrack.plots import PAPER_FIGURES
+from eltrack.status import OK
 
 
 @pytest.fixture(scope="module")

@@ -24,9 +24,9 @@ from eltrack.campaign import (
 )
 from eltrack.campaign.plan import plan_chunks
 from eltrack.cli import app
-from eltrack.controllers.base import OK
 from eltrack.experiment import run_scenario
 from eltrack.metrics import compute_metrics
+from eltrack.status import OK
 
 DISTRIBUTIONS = """
 [[vary]]
@@ -417,7 +417,7 @@ def test_a_model_that_raises_is_a_row_of_its_own(tmp_path, monkeypatch):
     # run whose model raised is a stopped row; the others are what `eltrack run` gives.
     from eltrack.campaign.plan import ChunkTask
     from eltrack.campaign.task import run_chunk
-    from eltrack.controllers.base import MODEL_RAISED
+    from eltrack.status import MODEL_RAISED
 
     (tmp_path / "eltrack_example_user_plant.py").write_text(
         (ROOT / "examples/user_plant.py").read_text()

@@ -12,13 +12,14 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from eltrack import load_scenario, ranb_controller, simulate
-from eltrack.controllers.base import LOOP_GAIN, MONITORS, NONFINITE_CONTROL, NONFINITE_STATE, OK
+from eltrack.controllers.base import MONITORS
 from eltrack.controllers.computed_torque import computed_torque_controller
 from eltrack.plants.el import el_plant
 from eltrack.plants.usv import usv_rhs
 from eltrack.result import make_dataset
 from eltrack.sim.closed_loop import build_closed_loop
 from eltrack.sim.rk4 import make_rk4_step
+from eltrack.status import LOOP_GAIN, NONFINITE_CONTROL, NONFINITE_STATE, OK
 
 A = np.array([[0.0, 1.0, 0.0], [-4.0, -0.3, 0.5], [0.0, 0.0, -1.0]])
 

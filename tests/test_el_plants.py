@@ -251,7 +251,7 @@ def test_a_model_that_raises_keeps_the_run_before_it():
     # the run stops with the exception in its status and keeps what came before, exactly as
     # the same run without the failure had it.
     from eltrack import RBFNetwork, compute_metrics, ranb_controller, simulate
-    from eltrack.controllers.base import MODEL_RAISED
+    from eltrack.status import MODEL_RAISED
 
     module = load_user_module(str(EXAMPLE))
     calls = {"n": 0, "limit": None}
@@ -677,8 +677,8 @@ def test_a_compiled_model_that_goes_wrong_mid_run_stops_the_run():
     # The initial check cannot see what a compiled function returns later: an array of
     # another shape must stop the run, not be read out of bounds.
     from eltrack import RBFNetwork, compute_metrics, ranb_controller, simulate, simulate_batch
-    from eltrack.controllers.base import MODEL_RAISED, OK
     from eltrack.metrics import run_metrics
+    from eltrack.status import MODEL_RAISED, OK
 
     module = load_user_module(str(EXAMPLE))
 
@@ -738,7 +738,7 @@ def test_a_plant_function_that_returns_nan_mid_run_is_named(compiled):
     import re
 
     from eltrack import RBFNetwork, ranb_controller, simulate, simulate_batch
-    from eltrack.plants.base import NONFINITE_PLANT
+    from eltrack.status import NONFINITE_PLANT
 
     module = load_user_module(str(EXAMPLE))
     gravity = _gravity_nan_past_055 if compiled else _gravity_nan_past_055.py_func
@@ -777,7 +777,7 @@ def test_a_plant_function_that_returns_nan_mid_run_is_named(compiled):
 def test_a_disturbance_that_returns_nan_mid_run_is_named():
     # d(t) is no function of the state: NaN from t = 0.5 s on, where D, V and G are finite.
     from eltrack import RBFNetwork, ranb_controller, simulate
-    from eltrack.plants.base import NONFINITE_PLANT
+    from eltrack.status import NONFINITE_PLANT
 
     module = load_user_module(str(EXAMPLE))
 
@@ -804,8 +804,8 @@ def test_an_evaluate_that_skips_a_term_later_stops_the_run():
     # A PythonModel of the user's own whose evaluate stops writing G once theta > 0.55: the
     # buffer it fills is NaN at every call, so the run stops instead of reading stale memory.
     from eltrack import RBFNetwork, ranb_controller, simulate
-    from eltrack.controllers.base import NONFINITE_STATE
     from eltrack.plants.el import PythonModel, model_plant
+    from eltrack.status import NONFINITE_STATE
 
     module = load_user_module(str(EXAMPLE))
 

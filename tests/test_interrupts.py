@@ -118,7 +118,7 @@ def _ship(horizon: float):
 
 def test_ctrl_c_during_a_run_keeps_the_steps_taken_bit_for_bit():
     from eltrack import SimulationInterrupted, compute_metrics, run_scenario
-    from eltrack.controllers.base import INTERRUPTED
+    from eltrack.status import INTERRUPTED
 
     whole = run_scenario(_ship(10.0))
 
@@ -179,8 +179,8 @@ def test_a_second_ctrl_c_during_a_run_stops_it_at_once():
 
 
 def test_ctrl_c_during_a_comparison_keeps_the_controllers_run():
-    from eltrack.controllers.base import INTERRUPTED
     from eltrack.interrupts import Interrupted
+    from eltrack.status import INTERRUPTED
     from eltrack.studies.compare import compare
 
     def during_pid(name: str, fraction: float) -> None:

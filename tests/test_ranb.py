@@ -7,8 +7,9 @@ import pytest
 from reference_model import paper_law
 from rounding import assert_close
 
-from eltrack.controllers.base import LOOP_GAIN, MONITORS, OK, SINGULAR_C2
+from eltrack.controllers.base import MONITORS
 from eltrack.controllers.ranb import loop_root, ranb_controller
+from eltrack.status import LOOP_GAIN, OK, SINGULAR_C2
 
 N = 3
 Q = 50

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 import eltrack
 from eltrack._jit.linalg import matvec_at
 from eltrack.cli import app
-from eltrack.controllers.base import MONITORS, OK, Controller
+from eltrack.controllers.base import MONITORS, Controller
 from eltrack.controllers.gain_rules import input_scale_for, matched_pd_gains
 from eltrack.controllers.layout import Layout
 from eltrack.controllers.ranb_params import params_layout, state_layout, work_layout
@@ -30,6 +30,7 @@ from eltrack.controllers.registry import (
 )
 from eltrack.nn.rbf import RBFNetwork, padded_nodes
 from eltrack.scenario import ScenarioError, load_scenario
+from eltrack.status import OK
 from eltrack.studies.compare import CONTROLLERS, compare
 
 runner = CliRunner()

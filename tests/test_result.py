@@ -21,7 +21,7 @@ def test_the_result_module_imports_none_of_the_simulator_s_drivers():
 
 
 def test_a_plant_stop_names_the_function_and_a_table_keeps_its_name():
-    from eltrack.plants.base import NONFINITE_PLANT
+    from eltrack.status import NONFINITE_PLANT
 
     error = "gravity G(p) returned [nan, 0.0] at t = 0.7505 s (p = [0.55, 0.9], v = [0.1, 0.2])"
     text = status_text(NONFINITE_PLANT, 0.75, float("nan"), error, 751, 1e-3)

@@ -22,21 +22,11 @@ from typing import Any
 import xarray as xr
 
 from .atomic import atomic_path
-from .controllers.base import (
-    INTERRUPTED,
-    LOOP_GAIN,
-    MODEL_RAISED,
-    MONITORS,
-    NONFINITE_CONTROL,
-    NONFINITE_STATE,
-    OK,
-    SINGULAR_C2,
-    STATUS_MESSAGES,
-    Controller,
-)
-from .plants.base import NONFINITE_PLANT, NONFINITE_PLANT_MESSAGE, Plant
+from .controllers.base import MONITORS, Controller
+from .plants.base import Plant
 from .references import Reference
 from .sim.record import AuxLayout, RawRun, step_location
+from .status import INTERRUPTED, MODEL_RAISED, OK, STATUS_MESSAGES, STOPS_IN_THE_LOOP
 
 __all__ = [
     "component_units",
@@ -66,7 +56,7 @@ def status_text(
     """
     if code == OK:
         return "ok"
-    what = _MESSAGES.get(code, f"status {code}")
+    what = STATUS_MESSAGES.get(code, f"status {code}")
     # Ten digits: the time of a step of a long run (1239.999 s, not 1240 s), without the
     # binary noise of k * dt.
     when = f"stopped at t = {stop_time:.10g} s"
@@ -98,12 +88,6 @@ def short_status(status: str) -> str:
         status,
         maxsplit=1,
     )[0]
-
-
-_MESSAGES = {**STATUS_MESSAGES, NONFINITE_PLANT: NONFINITE_PLANT_MESSAGE}
-
-STOPS_IN_THE_LOOP = (SINGULAR_C2, LOOP_GAIN, NONFINITE_STATE, NONFINITE_CONTROL, NONFINITE_PLANT)
-"""The status codes the compiled loop sets: each arises at a sample or in an RK4 step."""
 
 
 def _unit_attrs(attrs: dict[str, Any]) -> dict[str, Any]:

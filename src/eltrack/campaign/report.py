@@ -20,9 +20,9 @@ import numpy as np
 import xarray as xr
 
 from ..atomic import atomic_path
-from ..controllers.base import OK
 from ..plots import PAPER_FIGURES, remove_figure, save_figure, subplots, thin
 from ..report import write_run
+from ..status import OK
 from .session import CampaignRun
 from .spec import Campaign
 from .task import replay_run, write_replay_figure

@@ -1,4 +1,4 @@
-"""The controller protocol and the status codes every controller kernel returns.
+"""The controller protocol: the kernel's arguments, its outputs and the status it returns.
 
 A controller is a compiled kernel with its own adaptive state, integrated together with the
 plant (notes §5):
@@ -8,8 +8,8 @@ plant (notes §5):
 - ``ref`` holds ``[p_d, p_d', p_d'']`` (3n values);
 - ``tau`` receives the generalized force, ``state_dot`` the rates of the controller state;
 - ``out`` receives ``[z1 (n), z2 (n), monitors (len(MONITORS)), fault value]``;
-- ``status`` is ``OK`` or a code naming why the law cannot produce a force, in which case
-  ``out[-1]`` holds the offending value (an rcond, a loop gain);
+- ``status`` is ``OK`` or a code of :mod:`eltrack.status` naming why the law cannot produce
+  a force, in which case ``out[-1]`` holds the offending value (an rcond, a loop gain);
 - ``work`` is the kernel's scratch, zeroed at the start of a run and kept between its calls:
   a kernel may keep there values that are a pure function of its inputs, with the inputs
   they belong to (the law keeps the inverse of Ĉ2).
@@ -30,6 +30,19 @@ from numba import njit
 
 from .._jit import bridge
 from ..plants.base import vector
+
+# The status codes a kernel returns, re-exported with the protocol they belong to (each code
+# and its message is declared in eltrack.status).
+from ..status import (
+    INTERRUPTED,
+    LOOP_GAIN,
+    MODEL_RAISED,
+    NONFINITE_CONTROL,
+    NONFINITE_STATE,
+    OK,
+    SINGULAR_C2,
+    STATUS_MESSAGES,
+)
 from .layout import Layout
 
 __all__ = [
@@ -50,28 +63,6 @@ __all__ = [
     "MODEL_RAISED",
     "INTERRUPTED",
 ]
-
-OK = 0
-SINGULAR_C2 = 1
-LOOP_GAIN = 2
-NONFINITE_STATE = 3
-NONFINITE_CONTROL = 4
-# Set outside the kernels: a plant's Python code raised. A Python model (eltrack._jit.bridge)
-# stops the run at the step in which it did; a compiled user model's exception unwinds the
-# kernel, and the run keeps what came before that stretch of steps (eltrack.sim.simulate).
-MODEL_RAISED = 5
-# Set outside the kernels too: a Ctrl-C stopped the run between two stretches of steps.
-INTERRUPTED = 6
-
-STATUS_MESSAGES = {
-    OK: "ok",
-    SINGULAR_C2: "C2_hat singular",
-    LOOP_GAIN: "loop gain |f| >= 1",
-    NONFINITE_STATE: "state not finite",
-    NONFINITE_CONTROL: "control not finite",
-    MODEL_RAISED: "a model raised",
-    INTERRUPTED: "interrupted",
-}
 
 MONITORS = (
     "C1_hat_norm",

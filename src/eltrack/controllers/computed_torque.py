@@ -26,7 +26,8 @@ from pydantic import field_validator
 
 from .._jit.specialize import UNBOUND, cacheable, specialize
 from ..plants.base import ModelUnavailableError, Plant
-from .base import MONITORS, OK, Controller, gain_matrix
+from ..status import OK
+from .base import MONITORS, Controller, gain_matrix
 from .gain_rules import PAPER_PD, matched_pd_gains
 from .registry import ControllerConfig, ControllerKind, Gain, positive_gain
 

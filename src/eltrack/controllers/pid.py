@@ -20,7 +20,8 @@ from numba import njit
 from pydantic import field_validator
 
 from .._jit.linalg import matvec_at
-from .base import MONITORS, OK, Controller, StateBlock, gain_matrix, input_scale_matrix
+from ..status import OK
+from .base import MONITORS, Controller, StateBlock, gain_matrix, input_scale_matrix
 from .gain_rules import PAPER_PID, InputScale, input_scale_for, matched_pid_gains
 from .registry import ControllerConfig, ControllerKind, Gain, positive_gain
 

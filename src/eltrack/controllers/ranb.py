@@ -20,16 +20,8 @@ from numba import njit
 from .._jit.linalg import dot_at, invert, invert_at, matvec_at, norm2_at
 from .._jit.specialize import UNBOUND, specialize
 from ..nn.rbf import RBFNetwork, padded_nodes, rbf_features
-from .base import (
-    LOOP_GAIN,
-    OK,
-    SINGULAR_C2,
-    Controller,
-    StateBlock,
-    gain_matrix,
-    number,
-    positive_number,
-)
+from ..status import LOOP_GAIN, OK, SINGULAR_C2
+from .base import Controller, StateBlock, gain_matrix, number, positive_number
 from .ranb_params import LAW_DEFAULTS, params_layout, state_layout, work_layout
 
 __all__ = ["loop_root", "ranb_controller", "ranb_kernel", "ranb_monitor", "solve_loop"]

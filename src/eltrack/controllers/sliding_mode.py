@@ -32,7 +32,8 @@ from pydantic import field_validator
 from .._jit.linalg import matvec_at
 from ..plants.base import Plant
 from ..references import Reference
-from .base import MONITORS, OK, Controller, gain_matrix, input_scale_matrix
+from ..status import OK
+from .base import MONITORS, Controller, gain_matrix, input_scale_matrix
 from .gain_rules import (
     PAPER_SLIDING,
     InputScale,

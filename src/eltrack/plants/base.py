@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from .._jit import bridge
+from ..status import NONFINITE_PLANT, STATUS_MESSAGES
 
 __all__ = [
     "NONFINITE_PLANT",
@@ -47,13 +48,9 @@ __all__ = [
 ]
 
 
-NONFINITE_PLANT = 7
-"""Status of a run stopped because one of the plant's functions gave a value that is not
-finite at a finite state and force (the codes 0-6 are in :mod:`eltrack.controllers.base`):
-the closed loop stops where the plant's rate is not finite, and
-:meth:`Plant.explain_nonfinite` names the function (else the stop is ``NONFINITE_STATE``)."""
-
-NONFINITE_PLANT_MESSAGE = "plant not finite"
+# The code and message of a stop at a plant's value that is not finite, re-exported with the
+# plant protocol that sets it (each code and its message is declared in eltrack.status).
+NONFINITE_PLANT_MESSAGE = STATUS_MESSAGES[NONFINITE_PLANT]
 
 
 def check_factors(mass_factor: float, **others: float) -> None:

@@ -16,8 +16,9 @@ import numpy as np
 
 from .._jit import bridge
 from ..controllers.base import Controller
-from ..plants.base import NONFINITE_PLANT, Plant
+from ..plants.base import Plant
 from ..references import Reference
+from ..status import NONFINITE_PLANT
 from .batch_kernel import BatchRun, BatchTimings, run_batch
 from .closed_loop import ClosedLoop, build_closed_loop
 from .simulate import late_window_start, plant_stop, run_loop, steps_for

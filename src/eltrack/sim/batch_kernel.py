@@ -36,8 +36,7 @@ from numba import njit, prange
 from numba.core.caching import NullCache
 
 from .._jit.specialize import UNBOUND, specialize
-from ..controllers.base import OK
-from ..plants.base import NONFINITE_PLANT
+from ..status import NONFINITE_PLANT, OK
 from .accumulators import accumulator_size, new_accumulators
 from .closed_loop import ClosedLoop, compile_driver
 from .record import RawRun, recorded_rows

@@ -27,9 +27,10 @@ from .._jit import bridge
 from .._jit.borrow import borrow
 from .._jit.specialize import UNBOUND, cacheable, reaches_only, specialize
 from .._jit.stack import stack_array
-from ..controllers.base import NONFINITE_CONTROL, NONFINITE_STATE, OK, Controller
-from ..plants.base import NONFINITE_PLANT, Plant
+from ..controllers.base import Controller
+from ..plants.base import Plant
 from ..references import Reference
+from ..status import NONFINITE_CONTROL, NONFINITE_PLANT, NONFINITE_STATE, OK
 from .accumulators import accumulate
 from .record import AuxLayout
 from .rk4 import make_rk4_step, rk4_step_template

@@ -13,10 +13,11 @@ from collections.abc import Callable
 import numpy as np
 
 from .._jit import bridge
-from ..controllers.base import INTERRUPTED, MODEL_RAISED, NONFINITE_STATE, OK, Controller
+from ..controllers.base import Controller
 from ..interrupts import stop_requests
-from ..plants.base import NONFINITE_PLANT, Plant
+from ..plants.base import Plant
 from ..references import Reference
+from ..status import INTERRUPTED, MODEL_RAISED, NONFINITE_PLANT, NONFINITE_STATE, OK
 from .accumulators import new_accumulators
 from .closed_loop import ClosedLoop, build_closed_loop, compile_driver
 from .record import RawRun, record_bytes, recorded_rows, step_location

@@ -21,18 +21,10 @@ from numba import njit
 from .._jit import bridge
 from .._jit.borrow import borrow
 from .._jit.specialize import UNBOUND, cacheable, specialize
-from ..controllers.base import (
-    MODEL_RAISED,
-    NONFINITE_CONTROL,
-    NONFINITE_STATE,
-    OK,
-    STATUS_MESSAGES,
-    Controller,
-    number,
-    positive_number,
-)
+from ..controllers.base import Controller, number, positive_number
 from ..plants.base import vector
 from ..references import Reference
+from ..status import MODEL_RAISED, NONFINITE_CONTROL, NONFINITE_STATE, OK, STATUS_MESSAGES
 
 __all__ = ["ControllerStepper", "ControllerStoppedError"]
 
