@@ -8,6 +8,7 @@ import pytest
 from reference_model import M0, Ship, circle, rotation
 
 from eltrack import simulate, usv_plant
+from eltrack.controllers import computed_torque, pid, sliding_mode
 from eltrack.controllers.computed_torque import computed_torque_controller
 from eltrack.controllers.gain_rules import (
     backstepping_polynomial,
@@ -167,6 +168,77 @@ def test_computed_torque_uses_the_nominal_model_by_default():
     ctrl = computed_torque_controller(plant)
     np.testing.assert_array_equal(ctrl.params[-plant.params.size :], plant.nominal.params)
     assert computed_torque_controller(plant).kernel is ctrl.kernel  # one compilation
+
+
+# --- one layout per vector ---------------------------------------------------------------------
+
+
+def test_each_baseline_packs_its_parameters_by_its_layout(B):
+    # The builder's vector read back by block name gives what was passed in, and the work and
+    # state sizes are the layouts'.
+    Kp = np.diag([300.0, 200.0, 100.0])
+    ctrl = pid_controller(3, Kp=np.diag(Kp), Ki=900.0, Kd=39.0, B=B, feedforward=False)
+    blocks = pid.params_layout(3).unpack(ctrl.params)
+    assert blocks["n"] == 3 and blocks["feedforward"] == 0.0
+    np.testing.assert_array_equal(blocks["Kp"], Kp)
+    np.testing.assert_array_equal(blocks["Ki"], 900.0 * np.eye(3))
+    np.testing.assert_array_equal(blocks["Kd"], 39.0 * np.eye(3))
+    np.testing.assert_array_equal(blocks["B"], B)
+    assert ctrl.params.size == pid.params_layout(3).size == 2 + 4 * 9
+    assert ctrl.work_size == pid.work_layout(3).size == 4 * 3
+    assert [(b.name, b.shape) for b in ctrl.state_blocks] == [("z1_integral", (3,))]
+
+    eta, phi = np.array([0.5, 0.4, 0.3]), np.array([0.1, 0.2, 0.3])
+    ctrl = sliding_mode_controller(3, eta, phi, switching="saturation", Lambda=K1, K=K2, B=B)
+    blocks = sliding_mode.params_layout(3).unpack(ctrl.params)
+    assert blocks["switching"] == sliding_mode.SWITCHING.index("saturation")
+    np.testing.assert_array_equal(blocks["Lambda"], K1 * np.eye(3))
+    np.testing.assert_array_equal(blocks["K"], K2 * np.eye(3))
+    np.testing.assert_array_equal(blocks["eta"], eta)
+    np.testing.assert_array_equal(blocks["phi"], phi)
+    assert ctrl.work_size == sliding_mode.work_layout(3).size
+
+    plant = usv_plant()
+    ctrl = computed_torque_controller(plant, Kp=163.0, Kd=33.0)
+    blocks = computed_torque.params_layout(3, plant.params.size).unpack(ctrl.params)
+    np.testing.assert_array_equal(blocks["Kp"], 163.0 * np.eye(3))
+    np.testing.assert_array_equal(blocks["model"], plant.nominal.params)
+    assert ctrl.work_size == computed_torque.work_layout(3).size == 2 * 9 + 2 * 3
+
+
+def test_each_baseline_kernel_reads_its_layout_s_offsets_as_constants():
+    # One specialized copy per n, its offsets bound from the same layouts the builders pack.
+    for module, kernel in ((pid, pid.pid_kernel), (sliding_mode, sliding_mode.sliding_mode_kernel)):
+        assert kernel(3) is kernel(3) and kernel(2) is not kernel(3)
+        for n in (2, 3):
+            space = kernel(n).py_func.__globals__
+            assert space["N"] == n
+            for name, offset in module.params_layout(n).offsets.items():
+                assert space[f"P_{name.upper()}"] == offset
+            for name, offset in module.work_layout(n).offsets.items():
+                assert space[f"W_{name.upper()}"] == offset
+    plant = usv_plant()
+    space = computed_torque_controller(plant).kernel.py_func.__globals__
+    layout = computed_torque.params_layout(3, plant.params.size)
+    assert space["P_MODEL"] == layout.offsets["model"] and space["P_KD"] == layout.offsets["Kd"]
+
+
+@pytest.mark.parametrize("n", [1, 2])
+def test_pid_law_matches_its_equation_for_other_sizes(n, rng):
+    # The kernel specialized per n against the numpy statement of the law (different
+    # compilations of the same sums: a tolerance, not bitwise).
+    Kp, Ki, Kd = np.diag(np.arange(1.0, n + 1) * 100.0), 50.0, 20.0
+    Bm = np.eye(n) + 0.1 * np.ones((n, n))
+    ctrl = pid_controller(n, Kp=np.diag(Kp), Ki=Ki, Kd=Kd, B=Bm)
+    p, v, xi = rng.normal(size=(3, n))
+    ref = rng.normal(size=3 * n)
+    status, tau, sdot, out = ctrl.evaluate(0.0, p, v, ref, xi)
+    e, de = p - ref[:n], v - ref[n : 2 * n]
+    assert status == 0
+    want = Bm @ (ref[2 * n :] - Kp @ e - Ki * xi - Kd * de)
+    np.testing.assert_allclose(tau, want, rtol=1e-13, atol=1e-11)
+    np.testing.assert_array_equal(sdot, e)
+    np.testing.assert_array_equal(out[: 2 * n], np.concatenate([e, de]))
 
 
 # --- closed loops -------------------------------------------------------------------------------

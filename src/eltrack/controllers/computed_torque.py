@@ -29,6 +29,7 @@ from ..plants.base import ModelUnavailableError, Plant
 from ..status import OK
 from .base import MONITORS, Controller, gain_matrix
 from .gain_rules import PAPER_PD, matched_pd_gains
+from .layout import Layout
 from .registry import ControllerConfig, ControllerKind, Gain, positive_gain
 
 __all__ = [
@@ -36,31 +37,48 @@ __all__ = [
     "ComputedTorqueControllerConfig",
     "computed_torque_controller",
     "computed_torque_kernel",
+    "params_layout",
+    "work_layout",
 ]
 
-_N, _MODEL = range(2)
-_HEADER = 2
 _DEFAULTS = PAPER_PD
 _N_MON = len(MONITORS)
 
 
-# Globals of the kernel template below, bound per model by ``specialize``: numba reads them
-# as compile-time constants, and the specialized copy is cacheable on disk when the model's
-# kernels are (see :mod:`eltrack._jit.specialize`).
+def params_layout(n: int, model_size: int) -> Layout:
+    """Parameter vector: ``n``, Kp and Kd (n x n, row-major), then the model's parameter
+    vector (``model_size`` entries, which the kernel reads to the end)."""
+    return Layout([("n", ()), ("Kp", (n, n)), ("Kd", (n, n)), ("model", (model_size,))])
+
+
+def work_layout(n: int) -> Layout:
+    """Scratch of one evaluation: the model's D and V (n x n) and G, the acceleration
+    command."""
+    return Layout([("D", (n, n)), ("V", (n, n)), ("G", (n,)), ("a", (n,))])
+
+
+# Globals of the kernel template below, bound per model and n by ``specialize``: numba reads
+# them as compile-time constants, and the specialized copy is cacheable on disk when the
+# model's kernels are (see :mod:`eltrack._jit.specialize`).
 model_inertia = model_coriolis = model_gravity = UNBOUND
+N = P_KP = P_KD = P_MODEL = W_D = W_V = W_G = W_A = UNBOUND
+
+
+def _constants(n: int) -> dict[str, int]:
+    """The globals a specialized copy reads: n and the offsets of its two vectors. The model
+    block's offset does not depend on its size, so one copy serves every parameter set."""
+    params = params_layout(n, 0).constants("P_")
+    del params["P_SIZE"]  # the model's own size is the parameter set's, not the kernel's
+    return {"N": int(n), **params, **work_layout(n).constants("W_")}
 
 
 def _computed_torque_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
-    n = int(params[_N])
+    n = N
     nn = n * n
-    oKp = _HEADER
-    oKd = oKp + nn
-    model = params[int(params[_MODEL]) :]
-    # work: D (nn) | V (nn) | G (n) | acceleration command (n)
-    Dm = work[0:nn]
-    Vm = work[nn : 2 * nn]
-    G = work[2 * nn : 2 * nn + n]
-    w_a = 2 * nn + n
+    model = params[P_MODEL:]
+    Dm = work[W_D : W_D + nn]
+    Vm = work[W_V : W_V + nn]
+    G = work[W_G : W_G + n]
     model_inertia(p, model, Dm)
     model_coriolis(p, v, model, Vm)
     model_gravity(p, model, G)
@@ -70,12 +88,12 @@ def _computed_torque_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     for i in range(n):
         acc = ref[2 * n + i]
         for j in range(n):
-            acc -= params[oKp + i * n + j] * out[j] + params[oKd + i * n + j] * out[n + j]
-        work[w_a + i] = acc
+            acc -= params[P_KP + i * n + j] * out[j] + params[P_KD + i * n + j] * out[n + j]
+        work[W_A + i] = acc
     for i in range(n):
         f = G[i]
         for j in range(n):
-            f += Dm[i * n + j] * work[w_a + j] + Vm[i * n + j] * v[j]
+            f += Dm[i * n + j] * work[W_A + j] + Vm[i * n + j] * v[j]
         tau[i] = f
     for j in range(_N_MON):
         out[2 * n + j] = np.nan
@@ -84,14 +102,17 @@ def _computed_torque_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
 
 
 @lru_cache(maxsize=32)
-def computed_torque_kernel(inertia: Any, coriolis: Any, gravity: Any) -> Any:
-    """The computed-torque kernel for one EL view (cached: one compilation per plant kind).
+def computed_torque_kernel(inertia: Any, coriolis: Any, gravity: Any, n: int) -> Any:
+    """The computed-torque kernel for one EL view of n coordinates (cached: one compilation
+    per plant kind).
 
     Parameters
     ----------
     inertia, coriolis, gravity
         The EL view kernels ``inertia(p, params, D)``, ``coriolis(p, v, params, V)``,
         ``gravity(p, params, G)`` (see :mod:`eltrack.plants.base`).
+    n : int
+        Number of generalized coordinates of the view.
 
     Returns
     -------
@@ -102,7 +123,12 @@ def computed_torque_kernel(inertia: Any, coriolis: Any, gravity: Any) -> Any:
     """
     views = (inertia, coriolis, gravity)
     compiled = all(hasattr(k, "py_func") for k in views)
-    space = {"model_inertia": inertia, "model_coriolis": coriolis, "model_gravity": gravity}
+    space = {
+        "model_inertia": inertia,
+        "model_coriolis": coriolis,
+        "model_gravity": gravity,
+        **_constants(n),
+    }
     kernel = specialize(_computed_torque_template, space)
     return njit(cache=cacheable(views), inline="always")(kernel) if compiled else kernel
 
@@ -144,16 +170,17 @@ def computed_torque_controller(
     n = plant.n
     Kpm = gain_matrix(Kp, n, "Kp")
     Kdm = gain_matrix(Kd, n, "Kd")
-    o_model = _HEADER + 2 * n * n
-    header = np.array([n, o_model], dtype=np.float64)
-    params = np.concatenate([header, Kpm.ravel(), Kdm.ravel(), np.asarray(model.params, float)])
+    model_params = np.asarray(model.params, float)
+    params = params_layout(n, model_params.size).pack(
+        {"n": n, "Kp": Kpm, "Kd": Kdm, "model": model_params}
+    )
     return Controller(
         name=name,
         n=n,
         params=params,
-        kernel=computed_torque_kernel(model.inertia, model.coriolis, model.gravity),
+        kernel=computed_torque_kernel(model.inertia, model.coriolis, model.gravity, n),
         initial_state=np.zeros(0),
-        work_size=2 * n * n + 2 * n,
+        work_size=work_layout(n).size,
         metadata={
             "Kp": Kpm.tolist(),
             "Kd": Kdm.tolist(),

@@ -13,64 +13,105 @@ the reference, not the paper's eq. 14), every monitor NaN: PID has no estimate t
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal
+from functools import cache
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numba import njit
 from pydantic import field_validator
 
 from .._jit.linalg import matvec_at
+from .._jit.specialize import UNBOUND, specialize
 from ..status import OK
 from .base import MONITORS, Controller, StateBlock, gain_matrix, input_scale_matrix
 from .gain_rules import PAPER_PID, InputScale, input_scale_for, matched_pid_gains
+from .layout import Layout
 from .registry import ControllerConfig, ControllerKind, Gain, positive_gain
 
 if TYPE_CHECKING:
     from ..plants.base import Plant
 
-__all__ = ["KIND", "PidControllerConfig", "pid_controller", "pid_kernel"]
+__all__ = [
+    "KIND",
+    "PidControllerConfig",
+    "params_layout",
+    "pid_controller",
+    "pid_kernel",
+    "state_layout",
+    "work_layout",
+]
 
-_N, _FF = range(2)
-_HEADER = 2
 _DEFAULTS = PAPER_PID
 
 
-@njit(cache=True, inline="always")
-def pid_kernel(t, p, v, ref, cs, params, work, tau, cs_dot, out):
-    """One evaluation of the PID law; see :mod:`eltrack.controllers.base` for the protocol."""
-    n = int(params[_N])
-    nn = n * n
-    ff = params[_FF]
-    oKp = _HEADER
-    oKi = oKp + nn
-    oKd = oKi + nn
-    oB = oKd + nn
-    # work: e (n), ė (n), acceleration command (n), product scratch (n)
-    w_e = 0
-    w_de = n
-    w_a = 2 * n
-    w_tmp = 3 * n
+def params_layout(n: int) -> Layout:
+    """Parameter vector: ``n``, the feed-forward flag ``f``, then Kp, Ki, Kd and B (n x n,
+    row-major)."""
+    return Layout(
+        [("n", ()), ("feedforward", ()), ("Kp", (n, n)), ("Ki", (n, n)), ("Kd", (n, n)),
+         ("B", (n, n))]
+    )  # fmt: skip
+
+
+def state_layout(n: int) -> Layout:
+    """Controller state: the integral ξ of the position error."""
+    return Layout([("z1_integral", (n,))])
+
+
+def work_layout(n: int) -> Layout:
+    """Scratch of one evaluation: e, ė, the acceleration command and a product's result."""
+    return Layout([("e", (n,)), ("de", (n,)), ("a", (n,)), ("tmp", (n,))])
+
+
+# The dimension of a specialized copy of the template and the offsets of its vectors (bound
+# by ``specialize`` from the layouts above, :func:`_constants`; placeholders here).
+N = P_FEEDFORWARD = P_KP = P_KI = P_KD = P_B = S_Z1_INTEGRAL = UNBOUND
+W_E = W_DE = W_A = W_TMP = UNBOUND
+
+
+def _constants(n: int) -> dict[str, int]:
+    """The globals a specialized copy reads: n and every offset of its three vectors."""
+    return {
+        "N": int(n),
+        **params_layout(n).constants("P_"),
+        **state_layout(n).constants("S_"),
+        **work_layout(n).constants("W_"),
+    }
+
+
+def _pid_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
+    """One evaluation of the PID law; see :mod:`eltrack.controllers.base` for the protocol.
+    n and every offset are compile-time constants of each specialized copy."""
+    n = N
+    ff = params[P_FEEDFORWARD]
     for i in range(n):
-        work[w_e + i] = p[i] - ref[i]
-        work[w_de + i] = v[i] - ref[n + i]
-        work[w_a + i] = ff * ref[2 * n + i]
-        out[i] = work[w_e + i]
-        out[n + i] = work[w_de + i]
-        cs_dot[i] = work[w_e + i]
-    matvec_at(params, oKp, work, w_e, work, w_tmp, n)
+        work[W_E + i] = p[i] - ref[i]
+        work[W_DE + i] = v[i] - ref[n + i]
+        work[W_A + i] = ff * ref[2 * n + i]
+        out[i] = work[W_E + i]
+        out[n + i] = work[W_DE + i]
+        cs_dot[S_Z1_INTEGRAL + i] = work[W_E + i]
+    matvec_at(params, P_KP, work, W_E, work, W_TMP, n)
     for i in range(n):
-        work[w_a + i] -= work[w_tmp + i]
-    matvec_at(params, oKi, cs, 0, work, w_tmp, n)
+        work[W_A + i] -= work[W_TMP + i]
+    matvec_at(params, P_KI, cs, S_Z1_INTEGRAL, work, W_TMP, n)
     for i in range(n):
-        work[w_a + i] -= work[w_tmp + i]
-    matvec_at(params, oKd, work, w_de, work, w_tmp, n)
+        work[W_A + i] -= work[W_TMP + i]
+    matvec_at(params, P_KD, work, W_DE, work, W_TMP, n)
     for i in range(n):
-        work[w_a + i] -= work[w_tmp + i]
-    matvec_at(params, oB, work, w_a, tau, 0, n)
+        work[W_A + i] -= work[W_TMP + i]
+    matvec_at(params, P_B, work, W_A, tau, 0, n)
     for j in range(len(MONITORS)):
         out[2 * n + j] = np.nan
     out[2 * n + len(MONITORS)] = 0.0
     return OK
+
+
+@cache
+def pid_kernel(n: int) -> Any:
+    """The compiled PID law for n coordinates (cached on disk per n); inlined into the closed
+    loop that calls it."""
+    return njit(cache=True, inline="always")(specialize(_pid_template, _constants(n)))
 
 
 def pid_controller(
@@ -116,23 +157,24 @@ def pid_controller(
     xi0 = np.full(n, float(xi0)) if xi0.ndim == 0 else xi0.copy()
     if xi0.shape != (n,) or not np.all(np.isfinite(xi0)):
         raise ValueError(f"integral_init: expected a finite scalar or {n} entries")
-    header = np.array([n, 1.0 if feedforward else 0.0], dtype=np.float64)
-    params = np.concatenate([header, Kpm.ravel(), Kim.ravel(), Kdm.ravel(), Bm.ravel()])
+    params = params_layout(n).pack(
+        {"n": n, "feedforward": 1.0 if feedforward else 0.0, "Kp": Kpm, "Ki": Kim, "Kd": Kdm,
+         "B": Bm}
+    )  # fmt: skip
+    # Name, dims and unit of the state's one block; its shape is the layout's.
+    described = {
+        "z1_integral": (("coord",), "integral of the position error", "coordinate unit * s"),
+    }
     return Controller(
         name=name,
         n=n,
         params=params,
-        kernel=pid_kernel,
-        initial_state=xi0,
-        work_size=4 * n,
-        state_blocks=(
-            StateBlock(
-                "z1_integral",
-                (n,),
-                ("coord",),
-                "integral of the position error",
-                "coordinate unit * s",
-            ),
+        kernel=pid_kernel(n),
+        initial_state=state_layout(n).pack({"z1_integral": xi0}),
+        work_size=work_layout(n).size,
+        state_blocks=tuple(
+            StateBlock(block, shape, *described[block])
+            for block, shape in state_layout(n).shapes.items()
         ),
         metadata={
             "Kp": Kpm.tolist(),

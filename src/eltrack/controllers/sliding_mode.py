@@ -23,6 +23,7 @@ No controller state. ``out``: z1 = e, z2 = s, every monitor NaN.
 
 from __future__ import annotations
 
+from functools import cache
 from typing import Any, Literal
 
 import numpy as np
@@ -30,6 +31,7 @@ from numba import njit
 from pydantic import field_validator
 
 from .._jit.linalg import matvec_at
+from .._jit.specialize import UNBOUND, specialize
 from ..plants.base import Plant
 from ..references import Reference
 from ..status import OK
@@ -41,68 +43,94 @@ from .gain_rules import (
     input_scale_for,
     matched_sliding_gains,
 )
+from .layout import Layout
 from .registry import ControllerConfig, ControllerKind, Gain, Variant, positive_gain
 
 __all__ = [
     "KIND",
     "SWITCHING",
     "SlidingModeControllerConfig",
+    "params_layout",
     "reference_perturbation",
     "sliding_mode_controller",
     "sliding_mode_kernel",
     "switching_gain_rule",
+    "work_layout",
 ]
 
 SWITCHING = ("sign", "saturation")
 """The switching functions, in the order of their code in the parameter vector."""
 
-_N, _SWITCH = range(2)
-_HEADER = 2
 _DEFAULTS = PAPER_SLIDING
 _N_MON = len(MONITORS)
 
 
-@njit(cache=True, inline="always")
-def sliding_mode_kernel(t, p, v, ref, cs, params, work, tau, cs_dot, out):
-    """One evaluation of the sliding-mode law; see :mod:`eltrack.controllers.base`."""
-    n = int(params[_N])
-    nn = n * n
-    saturate = params[_SWITCH] != 0.0
-    oL = _HEADER
-    oK = oL + nn
-    oB = oK + nn
-    oEta = oB + nn
-    oPhi = oEta + n
-    # work: e (n) | ė (n) | command (n) | product scratch (n)
-    w_e = 0
-    w_de = n
-    w_a = 2 * n
-    w_tmp = 3 * n
+def params_layout(n: int) -> Layout:
+    """Parameter vector: ``n``, the switching function's index in :data:`SWITCHING`, Λ, K
+    and B (n x n, row-major), then η and φ (n each)."""
+    return Layout(
+        [("n", ()), ("switching", ()), ("Lambda", (n, n)), ("K", (n, n)), ("B", (n, n)),
+         ("eta", (n,)), ("phi", (n,))]
+    )  # fmt: skip
+
+
+def work_layout(n: int) -> Layout:
+    """Scratch of one evaluation: e, ė, the acceleration command and a product's result."""
+    return Layout([("e", (n,)), ("de", (n,)), ("a", (n,)), ("tmp", (n,))])
+
+
+# The dimension of a specialized copy of the template and the offsets of its vectors (bound
+# by ``specialize`` from the layouts above, :func:`_constants`; placeholders here).
+N = P_SWITCHING = P_LAMBDA = P_K = P_B = P_ETA = P_PHI = UNBOUND
+W_E = W_DE = W_A = W_TMP = UNBOUND
+
+
+def _constants(n: int) -> dict[str, int]:
+    """The globals a specialized copy reads: n and every offset of its two vectors."""
+    return {"N": int(n), **params_layout(n).constants("P_"), **work_layout(n).constants("W_")}
+
+
+def _sliding_mode_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
+    """One evaluation of the sliding-mode law; see :mod:`eltrack.controllers.base`. n and
+    every offset are compile-time constants of each specialized copy."""
+    n = N
+    saturate = params[P_SWITCHING] != 0.0
     for i in range(n):
-        work[w_e + i] = p[i] - ref[i]
-        work[w_de + i] = v[i] - ref[n + i]
+        work[W_E + i] = p[i] - ref[i]
+        work[W_DE + i] = v[i] - ref[n + i]
     # s = ė + Λ e, written straight into out as z2.
-    matvec_at(params, oL, work, w_e, work, w_tmp, n)
+    matvec_at(params, P_LAMBDA, work, W_E, work, W_TMP, n)
     for i in range(n):
-        out[i] = work[w_e + i]
-        out[n + i] = work[w_de + i] + work[w_tmp + i]
-    matvec_at(params, oL, work, w_de, work, w_a, n)
-    matvec_at(params, oK, out, n, work, w_tmp, n)
+        out[i] = work[W_E + i]
+        out[n + i] = work[W_DE + i] + work[W_TMP + i]
+    matvec_at(params, P_LAMBDA, work, W_DE, work, W_A, n)
+    matvec_at(params, P_K, out, n, work, W_TMP, n)
     for i in range(n):
         s = out[n + i]
         if saturate:
-            r = s / params[oPhi + i]
+            r = s / params[P_PHI + i]
             sw = 1.0 if r > 1.0 else (-1.0 if r < -1.0 else r)
         else:
             sw = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
-        work[w_a + i] = (
-            ref[2 * n + i] - work[w_a + i] - work[w_tmp + i] - work[w_e + i] - params[oEta + i] * sw
+        work[W_A + i] = (
+            ref[2 * n + i]
+            - work[W_A + i]
+            - work[W_TMP + i]
+            - work[W_E + i]
+            - params[P_ETA + i] * sw
         )
-    matvec_at(params, oB, work, w_a, tau, 0, n)
+    matvec_at(params, P_B, work, W_A, tau, 0, n)
     for j in range(_N_MON):
         out[2 * n + j] = np.nan
     out[2 * n + _N_MON] = 0.0
     return OK
+
+
+@cache
+def sliding_mode_kernel(n: int) -> Any:
+    """The compiled sliding-mode law for n coordinates (cached on disk per n); inlined into
+    the closed loop that calls it."""
+    return njit(cache=True, inline="always")(specialize(_sliding_mode_template, _constants(n)))
 
 
 def _per_coordinate(value: float | np.ndarray, n: int, label: str, positive: bool) -> np.ndarray:
@@ -159,17 +187,19 @@ def sliding_mode_controller(
         phi = np.maximum(eta, 1e-300) / np.diag(Lm)
     else:
         phi = _per_coordinate(boundary_layer, n, "boundary_layer", positive=True)
-    header = np.array([n, float(SWITCHING.index(switching))], dtype=np.float64)
-    params = np.concatenate([header, Lm.ravel(), Km.ravel(), Bm.ravel(), eta, phi])
+    params = params_layout(n).pack(
+        {"n": n, "switching": float(SWITCHING.index(switching)), "Lambda": Lm, "K": Km, "B": Bm,
+         "eta": eta, "phi": phi}
+    )  # fmt: skip
     if name is None:
         name = "sliding_mode_sign" if switching == "sign" else "sliding_mode_sat"
     return Controller(
         name=name,
         n=n,
         params=params,
-        kernel=sliding_mode_kernel,
+        kernel=sliding_mode_kernel(n),
         initial_state=np.zeros(0),
-        work_size=4 * n,
+        work_size=work_layout(n).size,
         metadata={
             "Lambda": Lm.tolist(),
             "K": Km.tolist(),
