@@ -5,8 +5,8 @@ The kernel folds every sample (not only the recorded ones) into a small accumula
 metrics, so a decimated series never biases the chattering index or the RMS.
 
 ``rms_z1`` is the paper's ‖z1‖, a norm over every coordinate whatever its unit (metres and
-radians for a ship). Beside it, :func:`compute_metrics` gives the RMS of each unit's
-components (``rms_z1_position`` in m, ``rms_z1_heading`` in rad), from the recorded series.
+radians for a ship). Beside it come the RMS of each unit's components (``rms_z1_position`` in
+m, ``rms_z1_heading`` in rad), from the kernel's per-coordinate sums as well.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,14 +33,19 @@ from .sim.accumulators import (
     ACC_N_ALL,
     ACC_N_LATE,
     ACC_SUM_Z1SQ_LATE,
+    accumulator_size,
+    monitor_offset,
+    z1sq_offset,
 )
 
 __all__ = [
     "METRIC_NAMES",
     "UNIT_GROUPS",
     "compute_metrics",
+    "metric_names",
     "metrics_from_accumulators",
     "rms_z1_by_unit",
+    "unit_groups",
     "run_metrics",
     "write_json",
 ]
@@ -64,7 +70,8 @@ METRIC_NAMES = (
     "adapting_fraction",
     "loop_gain_max",
 )
-"""The metrics of every run, from the kernel's accumulators (a batch's and a campaign's too)."""
+"""The metrics of every run, from the kernel's accumulators (a batch's and a campaign's too);
+:func:`metric_names` adds the per-unit RMS of z1, whose names depend on the plant."""
 
 UNIT_GROUPS = {"m": "position", "rad": "heading"}
 """The name of the per-unit RMS of z1 by the unit of its components: ``rms_z1_position``
@@ -78,6 +85,40 @@ def _finite_or_none(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _group_name(unit: str) -> str:
+    if unit in UNIT_GROUPS:
+        return UNIT_GROUPS[unit]
+    return re.sub(r"\W+", "_", unit).strip("_") or "unitless"
+
+
+def unit_groups(units: Sequence[str]) -> dict[str, list[int]]:
+    """The per-unit RMS metrics of a plant and the coordinates each one sums.
+
+    Parameters
+    ----------
+    units : sequence of str
+        The unit of each coordinate (``Plant.coordinate_units``), in order.
+
+    Returns
+    -------
+    dict
+        ``rms_z1_<group>`` (:data:`UNIT_GROUPS`) to the indices of its coordinates, in the
+        order the units first appear.
+    """
+    out: dict[str, list[int]] = {}
+    for i, unit in enumerate(units):
+        out.setdefault(f"rms_z1_{_group_name(str(unit))}", []).append(i)
+    return out
+
+
+def metric_names(units: Sequence[str] | None = None) -> tuple[str, ...]:
+    """:data:`METRIC_NAMES` with, after ``rms_z1``, the per-unit RMS of a plant whose
+    coordinates have these units (none without ``units``)."""
+    groups = tuple(unit_groups(units)) if units is not None else ()
+    at = METRIC_NAMES.index("rms_z1") + 1
+    return (*METRIC_NAMES[:at], *groups, *METRIC_NAMES[at:])
+
+
 def metrics_from_accumulators(
     acc: np.ndarray,
     nu: int,
@@ -85,6 +126,7 @@ def metrics_from_accumulators(
     end_time: float,
     dt: float,
     requested_late_start: float | None = None,
+    units: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Named metrics (docs/metrics.md) from a kernel accumulator array.
 
@@ -103,24 +145,46 @@ def metrics_from_accumulators(
     requested_late_start : float, optional
         The window start the scenario asked for; when the run was too short for it, the
         window is the last half of the run and the metrics say so.
+    units : sequence of str, optional
+        The unit of each coordinate (``Plant.coordinate_units``): with it, the per-unit RMS
+        of z1 (:func:`unit_groups`) follow ``rms_z1``.
 
     Returns
     -------
     dict
         Scalars as floats, per-component metrics as lists, ``None`` where a quantity does not
         exist (a controller without that estimate, or an empty window).
+
+    Raises
+    ------
+    ValueError
+        ``units`` given and ``acc`` without the per-coordinate sums they need (an array of an
+        eltrack that did not accumulate them, or of another plant).
     """
     acc = np.asarray(acc, dtype=np.float64)
     n_late = acc[ACC_N_LATE]
     n_all = acc[ACC_N_ALL]
     base = ACC_HEADER
-    om = base + 4 * nu
+    om = monitor_offset(nu)
     mon_max = acc[om : om + len(MONITORS)]
     mon_final = acc[om + len(MONITORS) : om + 2 * len(MONITORS)]
     window = max(end_time - late_start, 0.0)
     has_late = n_late > 0
     out: dict[str, Any] = {
         "rms_z1": _finite_or_none(np.sqrt(acc[ACC_SUM_Z1SQ_LATE] / n_late)) if has_late else None,
+    }
+    if units is not None:
+        if acc.size != accumulator_size(nu, len(units)):
+            raise ValueError(
+                f"accumulators of {acc.size} entries, not the {accumulator_size(nu, len(units))} "
+                f"of {nu} actuators and {len(units)} coordinates with their late sums of "
+                "z1_i² (an array of an eltrack without them has no per-unit RMS)"
+            )
+        sums = acc[z1sq_offset(nu) :]
+        for key, columns in unit_groups(units).items():
+            # The same mean over the window's samples as rms_z1, of this unit's share.
+            out[key] = _finite_or_none(np.sqrt(sums[columns].sum() / n_late)) if has_late else None
+    out |= {
         "max_z1": _finite_or_none(acc[ACC_MAX_Z1_LATE]) if has_late else None,
         "max_z1_all": _finite_or_none(acc[ACC_MAX_Z1_ALL]) if n_all > 0 else None,
         # No sample (a run stopped at its initial state): no force, not a force of 0.
@@ -168,41 +232,47 @@ def metrics_from_accumulators(
         "samples": int(n_late),
         "dt": float(dt),
     }
-    return {k: out[k] for k in (*METRIC_NAMES, "window")}
+    return {k: out[k] for k in (*metric_names(units), "window")}
 
 
-def run_metrics(run: Any) -> dict[str, Any]:
+def run_metrics(run: Any, units: Sequence[str] | None = None) -> dict[str, Any]:
     """Metrics of one run of a batch (:class:`eltrack.sim.batch.BatchRun`), from its
-    accumulators, with the same names and rules as :func:`compute_metrics`."""
+    accumulators, with the same names and rules as :func:`compute_metrics`.
+
+    ``units``, the plant's ``coordinate_units``, adds the per-unit RMS of z1 after
+    ``rms_z1``, as a single run's metrics have them.
+    """
     return metrics_from_accumulators(
-        run.acc, run.nu, run.late_start, run.stop_time, run.dt, run.late_start_requested
+        run.acc, run.nu, run.late_start, run.stop_time, run.dt, run.late_start_requested, units
     )
 
 
-def _group_name(unit: str) -> str:
-    if unit in UNIT_GROUPS:
-        return UNIT_GROUPS[unit]
-    return re.sub(r"\W+", "_", unit).strip("_") or "unitless"
+def z1_units(ds: xr.Dataset) -> list[str] | None:
+    """The unit of each coordinate of a result (its ``z1``'s), ``None`` without ``z1``."""
+    if "z1" not in ds or "coord" not in ds.sizes:
+        return None
+    return component_units(ds["z1"], ds.sizes["coord"])
 
 
 def rms_z1_by_unit(ds: xr.Dataset) -> dict[str, float | None]:
-    """The RMS of z1 over the steady-state window, per unit of its components.
+    """The RMS of z1 over the steady-state window, per unit of its components, from the
+    recorded series.
 
     ``rms_z1_<group>`` (:data:`UNIT_GROUPS`) is ``sqrt(mean_k sum_i z1_i(t_k)^2)`` over the
     coordinates ``i`` in that unit and the recorded samples ``t_k`` of the window, in that
-    unit. With every step recorded (``record_every = 1``, the paper's scenario) those are
-    the samples ``rms_z1`` sums, and the squares of the groups add up to ``rms_z1``'s;
-    a decimated series gives the RMS of its samples. ``None`` with no sample in the window.
+    unit: a decimated series gives the RMS of its samples. :func:`compute_metrics` takes
+    these metrics from the kernel's sums over every step instead, and from here only for a
+    result file of an eltrack that did not accumulate them. ``None`` with no sample in the
+    window.
     """
-    n = ds.sizes["coord"]
-    units = component_units(ds["z1"], n)
+    units = z1_units(ds)
+    if units is None:
+        return {}
     time = ds["time"].values
     window = (time >= float(ds.attrs["late_start"])) & (time <= float(ds.attrs["stop_time"]))
     z1 = np.asarray(ds["z1"].values)[window]
     out: dict[str, float | None] = {}
-    for unit in dict.fromkeys(units):
-        columns = [i for i, u in enumerate(units) if u == unit]
-        key = f"rms_z1_{_group_name(unit)}"
+    for key, columns in unit_groups(units).items():
         if not window.any():
             out[key] = None
             continue
@@ -216,9 +286,10 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
     The metrics are those of the whole run, from sums the kernel accumulates over every RK4
     step (docs/metrics.md; the stored samples may be decimated), which the Dataset carries
     in its attributes: they are not recomputed from the Dataset's variables, so a Dataset
-    whose variables were changed still gives its run's metrics. The exception is the
-    per-unit RMS of z1 (:func:`rms_z1_by_unit`), placed after ``rms_z1``, which is computed
-    from the recorded ``z1``.
+    whose variables were changed still gives its run's metrics. The per-unit RMS of z1
+    (:func:`metric_names`) follow ``rms_z1``, grouped by the units of ``z1``'s components;
+    a result file of an eltrack whose accumulators had no per-coordinate sums gets them
+    from its recorded ``z1`` (:func:`rms_z1_by_unit`).
 
     Raises
     ------
@@ -240,15 +311,21 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
                 f"0 .. {stop:g} s; its metrics are the whole run's (summed over every step "
                 "as it ran), so compute them on the whole result"
             )
+    acc = np.atleast_1d(np.asarray(attrs["accumulators"], dtype=np.float64))
+    nu = int(attrs["n_actuators"])
+    units = z1_units(ds)
+    # A file of an eltrack without the per-coordinate sums: its array ends before them.
+    summed = units is not None and acc.size == accumulator_size(nu, len(units))
     metrics = metrics_from_accumulators(
-        np.asarray(attrs["accumulators"]),
-        int(attrs["n_actuators"]),
+        acc,
+        nu,
         float(attrs["late_start"]),
         float(attrs["stop_time"]),
         float(attrs["dt"]),
         float(attrs.get("late_start_requested", attrs["late_start"])),
+        units if summed else None,
     )
-    if "z1" in ds and "coord" in ds.sizes:
+    if units is not None and not summed:
         # After rms_z1, which they split by unit.
         at = list(metrics).index("rms_z1") + 1
         items = list(metrics.items())

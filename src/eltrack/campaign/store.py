@@ -25,7 +25,7 @@ import numpy as np
 import xarray as xr
 
 from ..atomic import atomic_path, check_writable
-from ..metrics import METRIC_NAMES
+from ..metrics import metric_names
 from .spec import Campaign, CampaignError, campaign_from_manifest, flatten
 
 try:
@@ -326,7 +326,9 @@ def _finalize(ds: xr.Dataset, campaign: Campaign) -> xr.Dataset:
         "runs_planned": campaign.runs,
         "runs_done": int(ds.sizes.get("run", 0)),
         "parameters": list(campaign.keys),
-        "metrics": list(METRIC_NAMES),
+        # With the per-unit RMS of z1 of the base scenario's plant; a folder of an eltrack
+        # that did not store them lacks their arrays, which the tables then leave out.
+        "metrics": list(metric_names(campaign.scenario.build()[0].coordinate_units)),
         "scenario": campaign.scenario.to_toml(),
         "spec": campaign.text,
     }

@@ -16,7 +16,7 @@ import numpy as np
 import xarray as xr
 
 from ..experiment import run_scenario
-from ..metrics import run_metrics
+from ..metrics import metric_names, run_metrics
 from ..report import write_run
 from ..result import make_dataset, status_text
 from ..scenario import Scenario, ScenarioError
@@ -28,9 +28,11 @@ from .spec import INVALID, SCALAR_METRICS, SERIES_VARIABLES, VECTOR_METRICS
 __all__ = ["replay_run", "run_chunk", "write_replay_figure"]
 
 
-def _metric_arrays(metrics: list[dict[str, Any] | None], nu: int) -> dict[str, np.ndarray]:
+def _metric_arrays(
+    metrics: list[dict[str, Any] | None], nu: int, scalars: tuple[str, ...] = SCALAR_METRICS
+) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
-    for name in SCALAR_METRICS:
+    for name in scalars:
         out[name] = np.array(
             [np.nan if m is None or m[name] is None else float(m[name]) for m in metrics]
         )
@@ -69,6 +71,9 @@ def run_chunk(task: ChunkTask) -> xr.Dataset:
     coords_names = list(base_plant.coordinates)
     nu = len(actuators)
     n = len(coords_names)
+    units = base_plant.coordinate_units
+    # With the per-unit RMS of z1 of this plant (metrics.metric_names).
+    scalars = tuple(m for m in metric_names(units) if m not in VECTOR_METRICS)
     index = [i for i, _ in task.runs]
     count = len(index)
     status = [""] * count
@@ -111,7 +116,7 @@ def run_chunk(task: ChunkTask) -> xr.Dataset:
             status[j] = status_text(
                 res.status, res.stop_time, res.fault_value, res.error, res.k_done, res.dt
             )
-            metrics[j] = run_metrics(res)
+            metrics[j] = run_metrics(res, units)
             if task.series_every:
                 loop = build_closed_loop(*comps)
                 ds = make_dataset(res.raw(), *comps, loop.layout)
@@ -127,7 +132,7 @@ def run_chunk(task: ChunkTask) -> xr.Dataset:
         ),
         "n_steps": ("run", n_steps),
     }
-    for name, arr in _metric_arrays(metrics, nu).items():
+    for name, arr in _metric_arrays(metrics, nu, scalars).items():
         data[name] = (("run", "actuator") if arr.ndim == 2 else ("run",), arr)
     coords: dict[str, Any] = {
         "run": ("run", np.array(index, dtype=np.int64)),

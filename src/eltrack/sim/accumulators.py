@@ -11,13 +11,22 @@ from numba import njit
 
 from ..controllers.base import MONITORS
 
-__all__ = ["ACC_HEADER", "accumulate", "accumulator_size", "new_accumulators"]
+__all__ = [
+    "ACC_HEADER",
+    "accumulate",
+    "accumulator_size",
+    "monitor_offset",
+    "new_accumulators",
+    "z1sq_offset",
+]
 
 N_MONITORS = len(MONITORS)
 
 # Accumulator layout (notes §7): a header of ACC_HEADER scalars (these indices), then per
 # actuator component max |u| over the run, max |u| late, total variation late, previous u,
-# then each monitor's maximum and final value. metrics.py decodes it.
+# then each monitor's maximum and final value, then per coordinate the late sum of z1_i².
+# The per-coordinate block is last so that the offsets before it do not depend on n (an
+# array of an eltrack without it is the same array cut there). metrics.py decodes it.
 (
     ACC_SUM_Z1SQ_LATE,
     ACC_N_LATE,
@@ -30,17 +39,29 @@ N_MONITORS = len(MONITORS)
 ACC_HEADER = 7
 
 
-def accumulator_size(nu: int) -> int:
-    """Length of the accumulator array for ``nu`` actuator components."""
-    return ACC_HEADER + 4 * nu + 2 * N_MONITORS
+@njit(cache=True)
+def monitor_offset(nu: int) -> int:
+    """Offset of the monitors' maxima (their final values follow) for ``nu`` actuators."""
+    return ACC_HEADER + 4 * nu
 
 
-def new_accumulators(nu: int) -> np.ndarray:
+@njit(cache=True)
+def z1sq_offset(nu: int) -> int:
+    """Offset of the per-coordinate late sums of z1_i² for ``nu`` actuators."""
+    return monitor_offset(nu) + 2 * N_MONITORS
+
+
+def accumulator_size(nu: int, n: int) -> int:
+    """Length of the accumulator array for ``nu`` actuator components and ``n`` coordinates."""
+    return z1sq_offset(nu) + n
+
+
+def new_accumulators(nu: int, n: int) -> np.ndarray:
     """Fresh accumulators: sums and counts at 0, monitor maxima at -inf, finals NaN."""
-    acc = np.zeros(accumulator_size(nu))
-    o = ACC_HEADER + 4 * nu
+    acc = np.zeros(accumulator_size(nu, n))
+    o = monitor_offset(nu)
     acc[o : o + N_MONITORS] = -np.inf
-    acc[o + N_MONITORS :] = np.nan
+    acc[o + N_MONITORS : o + 2 * N_MONITORS] = np.nan
     return acc
 
 
@@ -51,9 +72,16 @@ def accumulate(acc, t, aux, n, nu, o_u, o_z1, o_mon, t_late):
     ``o_u``, ``o_z1``, ``o_mon`` are the offsets of the actuator force, z1 and the monitors in
     ``aux`` (:class:`AuxLayout`).
     """
+    late = t >= t_late
+    oz = z1sq_offset(nu)
     z1sq = 0.0
     for i in range(n):
-        z1sq += aux[o_z1 + i] * aux[o_z1 + i]
+        sq = aux[o_z1 + i] * aux[o_z1 + i]
+        z1sq += sq
+        if late:
+            # Each coordinate's share of rms_z1's sum, over the same samples: the RMS per
+            # unit (metrics.UNIT_GROUPS) whatever the recorded series keeps.
+            acc[oz + i] += sq
     z1n = np.sqrt(z1sq)
     acc[ACC_N_ALL] += 1.0
     if z1n > acc[ACC_MAX_Z1_ALL]:
@@ -61,7 +89,6 @@ def accumulate(acc, t, aux, n, nu, o_u, o_z1, o_mon, t_late):
     if aux[o_mon + 5] > 0.5:
         acc[ACC_N_ADAPT] += 1.0
     base = ACC_HEADER
-    late = t >= t_late
     if late:
         acc[ACC_SUM_Z1SQ_LATE] += z1sq
         acc[ACC_N_LATE] += 1.0
@@ -79,7 +106,7 @@ def accumulate(acc, t, aux, n, nu, o_u, o_z1, o_mon, t_late):
             acc[base + 3 * nu + i] = aux[o_u + i]
     if late:
         acc[ACC_HAS_PREV] = 1.0
-    om = base + 4 * nu
+    om = monitor_offset(nu)
     for j in range(N_MONITORS):
         val = aux[o_mon + j]
         if val > acc[om + j]:

@@ -371,8 +371,8 @@ def run_batch(
     n_rec = recorded_rows(n_steps, stride)
     rec_y = np.full((runs, n_rec, loop.ny), np.nan)
     rec_aux = np.full((runs, n_rec, loop.layout.size), np.nan)
-    acc = np.tile(new_accumulators(nu), (runs, 1))
-    if acc.shape[1] != accumulator_size(nu):  # pragma: no cover - layout guard
+    acc = np.tile(new_accumulators(nu, loop.layout.n), (runs, 1))
+    if acc.shape[1] != accumulator_size(nu, loop.layout.n):  # pragma: no cover - layout guard
         raise AssertionError("accumulator layout")
     # A run the kernel did not finish keeps this status: an exception raised in a kernel
     # thread (a compiled user model's) ends that run's iteration, and numba may not report it
@@ -419,7 +419,7 @@ def run_batch(
                 np.zeros((WORK_ROWS, loop.ny)),
                 np.empty((1, loop.ny)),
                 np.empty((1, loop.layout.size)),
-                new_accumulators(nu),
+                new_accumulators(nu, loop.layout.n),
             )
             # An empty batch has the argument types of every later call: it compiles
             # the kernel without running a step.

@@ -110,7 +110,7 @@ def run_loop(
         )
     rec_y = np.full((n_rec, ny), np.nan)
     rec_aux = np.full((n_rec, loop.layout.size), np.nan)
-    acc = new_accumulators(plant.actuator_size)
+    acc = new_accumulators(plant.actuator_size, loop.layout.n)
     scratch = np.zeros(loop.scratch_size)
     aux = np.zeros(loop.layout.size)
     work = np.zeros((7, ny))

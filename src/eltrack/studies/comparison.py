@@ -16,7 +16,7 @@ import xarray as xr
 from rich.table import Table
 
 from ..controllers.registry import controller_kind, controller_kinds
-from ..metrics import METRIC_NAMES, write_json
+from ..metrics import METRIC_NAMES, metric_names, write_json, z1_units
 from ..plots import remove_figure, save_figure, subplots
 from ..result import component_units
 from ..scenario import BaselinesConfig, Scenario
@@ -101,19 +101,29 @@ class Comparison:
                 return [str(a) for a in run.dataset.actuator.values]
         return []
 
+    @property
+    def metric_names(self) -> tuple[str, ...]:
+        """The metrics of the table: :data:`~eltrack.metrics.METRIC_NAMES` with the plant's
+        per-unit RMS of z1 (from the first run that has a result)."""
+        for run in self.runs:
+            if run.dataset is not None:
+                return metric_names(z1_units(run.dataset))
+        return METRIC_NAMES
+
     def rows(self) -> list[dict[str, Any]]:
         """One dict per controller: ``controller``, the notes §7 metrics, ``status``."""
         out = []
+        names = self.metric_names
         for run in self.runs:
             row: dict[str, Any] = {"controller": run.name}
-            row.update({k: run.metrics.get(k) for k in METRIC_NAMES})
+            row.update({k: run.metrics.get(k) for k in names})
             row["status"] = run.status
             out.append(row)
         return out
 
     def to_csv(self) -> str:
         """The table as CSV, per-component metrics one column per actuator."""
-        return to_csv(self.rows(), ("controller", *METRIC_NAMES, "status"), self.actuators)
+        return to_csv(self.rows(), ("controller", *self.metric_names, "status"), self.actuators)
 
     def to_markdown(self) -> str:
         """Two Markdown tables: tracking and effort; estimates and monitors."""
@@ -126,7 +136,9 @@ class Comparison:
         )
         if self.baselines is not None:
             head += _gains_note(self.baselines, self.filled)
-        tracking = to_markdown(self.rows(), ("controller", *_TRACKING, "status"))
+        # The per-unit RMS of z1 beside rms_z1, which they split.
+        names = tuple(m for m in self.metric_names if m in _TRACKING or m not in METRIC_NAMES)
+        tracking = to_markdown(self.rows(), ("controller", *names, "status"))
         estimates = to_markdown(self.rows(), ("controller", *_ESTIMATES))
         return head + tracking + "\n" + estimates
 

@@ -28,7 +28,7 @@ from rich.table import Table
 from ..controllers.ranb_config import RanbControllerConfig
 from ..experiment import run_scenario
 from ..interrupts import Interrupted, kept_on_interrupt
-from ..metrics import METRIC_NAMES, compute_metrics, write_json
+from ..metrics import METRIC_NAMES, compute_metrics, metric_names, write_json, z1_units
 from ..plots import remove_figure, save_figure, subplots
 from ..scenario import Scenario, ScenarioError, python_value
 from ..tables import format_value, rich_table, to_csv, to_markdown, write_text
@@ -175,6 +175,15 @@ class Sweep:
         return []
 
     @property
+    def metric_names(self) -> tuple[str, ...]:
+        """The metrics of the table: :data:`~eltrack.metrics.METRIC_NAMES` with the plant's
+        per-unit RMS of z1 (from the first point that has a result)."""
+        for pt in self.points:
+            if pt.dataset is not None:
+                return metric_names(z1_units(pt.dataset))
+        return METRIC_NAMES
+
+    @property
     def has_theorem(self) -> bool:
         """Whether the check of eq. (27) applies (the paper's law ran)."""
         return any(pt.theorem.get("lambda_min_K") is not None for pt in self.points)
@@ -182,14 +191,15 @@ class Sweep:
     def columns(self) -> tuple[str, ...]:
         """The table's columns: the key, the notes §7 metrics, the theorem check, status."""
         theorem = tuple(c for c in THEOREM_COLUMNS if c != "sigma") if self.has_theorem else ()
-        return (self.key, *METRIC_NAMES, *theorem, "status")
+        return (self.key, *self.metric_names, *theorem, "status")
 
     def rows(self) -> list[dict[str, Any]]:
         """One dict per value."""
         out = []
+        names = self.metric_names
         for pt in self.points:
             row: dict[str, Any] = {self.key: pt.value}
-            row.update({k: pt.metrics.get(k) for k in METRIC_NAMES})
+            row.update({k: pt.metrics.get(k) for k in names})
             row.update(pt.theorem)
             row["status"] = pt.metrics.get("status")
             out.append(row)
