@@ -65,12 +65,16 @@ def test_results_do_not_depend_on_workers_or_chunks(tmp_path, client):
     metrics = compute_metrics(ds)
     # The single-run driver: another compilation again.
     assert_close(two["rms_z1"].values[6], metrics["rms_z1"])
+    for name in ("rms_z1_position", "rms_z1_heading"):
+        # The per-unit RMS too, from the batch kernel's per-coordinate sums.
+        assert_close(two[name].values[6], metrics[name], err_msg=name)
     assert_close(two["max_abs_tau"].values[6], metrics["max_abs_tau"])
     assert_close(two["z1"].values[6], ds["z1"].values)
     # The report: one row per run, summaries, figures and the replayed worst run.
     out = tmp_path / "two"
     rows = (out / "runs.csv").read_text().splitlines()
     assert len(rows) == 11 and rows[0].startswith("run,plant.mass_factor,controller.rbf.seed")
+    assert {"rms_z1", "rms_z1_position", "rms_z1_heading"} <= set(rows[0].split(","))
     for name in ("summary.md", "summary.csv", "metrics.png", "metrics.svg", "sensitivity.png"):
         assert (out / name).is_file(), name
     worst = int(np.argmax(two["rms_z1"].values))

@@ -129,7 +129,8 @@ def test_compare_writes_its_files(comparison, tmp_path):
     rows = list(csv.DictReader(io.StringIO((tmp_path / "comparison.csv").read_text())))
     assert [r["controller"] for r in rows] == [r.name for r in comparison.runs]
     header = rows[0].keys()
-    for key in ("rms_z1", "max_z1", "max_z1_all", "adapting_fraction", "status",
+    for key in ("rms_z1", "rms_z1_position", "rms_z1_heading", "max_z1", "max_z1_all",
+                "adapting_fraction", "status",
                 "max_abs_tau_surge", "tv_tau_per_s_yaw", "lambda_tau_final"):  # fmt: skip
         assert key in header, key
     ranb = next(r for r in rows if r["controller"] == "ranb")
@@ -137,6 +138,7 @@ def test_compare_writes_its_files(comparison, tmp_path):
     smc = next(r for r in rows if r["controller"] == "sliding_mode_sign")
     assert smc["lambda_tau_final"] == ""  # a monitor the baseline does not have
     md = (tmp_path / "comparison.md").read_text()
+    assert "| rms_z1 | rms_z1_position | rms_z1_heading | max_z1 |" in md
     for run in comparison.runs:
         assert md.count(f"| {run.name} |") == 2  # one row in each of the two tables
     data = json.loads((tmp_path / "comparison.json").read_text())
@@ -344,7 +346,7 @@ def test_sweep_writes_its_files(sigma_sweep, tmp_path):
     sigma_sweep.write(tmp_path)
     rows = list(csv.DictReader(io.StringIO((tmp_path / "sweep.csv").read_text())))
     assert [float(r["controller.sigma"]) for r in rows] == [0.02, 0.35]
-    assert {"rms_z1", "z_late_max", "bound_late_max", "status"} <= set(rows[0])
+    assert {"rms_z1", "rms_z1_position", "z_late_max", "bound_late_max", "status"} <= set(rows[0])
     assert (tmp_path / "sweep.png").stat().st_size > 1000
     assert (tmp_path / "sweep.svg").is_file()
     assert "| 0.35 |" in (tmp_path / "sweep.md").read_text()

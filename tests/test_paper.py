@@ -65,11 +65,6 @@ def test_metrics_refuse_a_result_cut_in_time(paper_run, paper_metrics):
 
     with pytest.raises(ValueError, match=r"holds t = 0 \.\. 50 s of a run of 0 \.\. 100 s"):
         compute_metrics(paper_run.sel(time=slice(0.0, 50.0)))
-    # (But the per-unit RMS of z1, which is of the recorded samples: the thinned copy's own.)
-    from eltrack.metrics import rms_z1_by_unit
-
-    per_unit = set(rms_z1_by_unit(paper_run))
+    # The per-unit RMS of z1 too: from the kernel's per-coordinate sums, not the samples kept.
     thinned = compute_metrics(thin(paper_run, 1001))
-    assert {k: v for k, v in thinned.items() if k not in per_unit} == {
-        k: v for k, v in paper_metrics.items() if k not in per_unit
-    }
+    assert thinned == paper_metrics
