@@ -105,11 +105,13 @@ def test_run_with_overrides_and_scenarios_listing(tmp_path):
             "simulation.horizon=2",
             "--set",
             "controller.sigma=0.2",
+            "--no-figures",
         ],
     )
     assert result.exit_code == 0, _text(result)
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["n_steps"] == 2000
+    assert "no figures (--no-figures)" in " ".join(_text(result).split())
     assert "sigma = 0.2" in load_dataset(out / "results.nc").attrs["scenario"]
 
 
@@ -118,10 +120,12 @@ def test_a_result_file_runs_its_scenario_again_bit_for_bit(tmp_path):
 
     first = tmp_path / "first"
     args = ["--set", "simulation.horizon=0.5", "--set", "controller.sigma=0.2"]
-    result = runner.invoke(app, ["run", "paper_usv", "--out", str(first), *args])
+    result = runner.invoke(app, ["run", "paper_usv", "--out", str(first), *args, "--no-figures"])
     assert result.exit_code == 0, _text(result)
     again = tmp_path / "again"
-    result = runner.invoke(app, ["run", str(first / "results.nc"), "--out", str(again)])
+    result = runner.invoke(
+        app, ["run", str(first / "results.nc"), "--out", str(again), "--no-figures"]
+    )
     assert result.exit_code == 0, _text(result)
     old, new = load_dataset(first / "results.nc"), load_dataset(again / "results.nc")
     assert set(old.data_vars) == set(new.data_vars)
@@ -133,7 +137,7 @@ def test_a_result_file_runs_its_scenario_again_bit_for_bit(tmp_path):
     # --set applies on top of the result's scenario.
     short = tmp_path / "short"
     result = runner.invoke(app, ["run", str(first / "results.nc"), "--out", str(short),
-                                 "--set", "simulation.horizon=0.25"])  # fmt: skip
+                                 "--set", "simulation.horizon=0.25", "--no-figures"])  # fmt: skip
     assert result.exit_code == 0, _text(result)
     ds = load_dataset(short / "results.nc")
     assert ds.attrs["n_steps"] == 250 and "sigma = 0.2" in ds.attrs["scenario"]
@@ -178,12 +182,26 @@ def test_version():
     assert eltrack.__version__ == version("eltrack")  # the installed distribution's
 
 
+def test_no_figures_writes_the_data_and_leaves_no_earlier_figure(tmp_path):
+    # A folder that holds an earlier run's figures: without figures this run's folder must not
+    # keep them beside data they were not drawn from.
+    out = tmp_path / "run"
+    out.mkdir()
+    for name in FIGURES:
+        (out / f"{name}.png").write_bytes(b"an earlier run's figure")
+    args = ["run", "paper_usv", "--out", str(out), "--set", "simulation.horizon=0.2"]
+    result = runner.invoke(app, [*args, "--no-figures"])
+    assert result.exit_code == 0, _text(result)
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "results.nc"]
+    assert json.loads((out / "metrics.json").read_text())["n_steps"] == 200
+
+
 def test_a_run_with_overrides_does_not_replace_the_scenarios_own_folder(tmp_path, monkeypatch):
     from eltrack.cli import _default_folder
 
     monkeypatch.chdir(tmp_path)
     args = ["run", "paper_usv", "--set", "simulation.horizon=0.5", "--set", "simulation.dt=0.01"]
-    result = runner.invoke(app, args)
+    result = runner.invoke(app, [*args, "--no-figures"])
     assert result.exit_code == 0, _text(result)
     # Not out/paper_usv, where `reproduce` writes the paper's run.
     assert [p.name for p in (tmp_path / "out").iterdir()] == ["paper_usv_horizon=0.5_dt=0.01"]

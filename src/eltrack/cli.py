@@ -238,7 +238,7 @@ def _interrupted(where: str, kept: str) -> typer.Exit:
     return typer.Exit(EXIT_INTERRUPTED)
 
 
-def _execute(scenario: Scenario, out: Path) -> None:
+def _execute(scenario: Scenario, out: Path, figures: bool = True) -> None:
     from .experiment import run_scenario
     from .interrupts import Interrupted, kept_on_interrupt
     from .report import INCOMPLETE, metrics_table, write_run_folder
@@ -281,7 +281,7 @@ def _execute(scenario: Scenario, out: Path) -> None:
             phase = "writing"
             progress.update(task, description="writing results")
             with _writing(out):
-                metrics, drawn = write_run_folder(ds, out)
+                metrics, drawn = write_run_folder(ds, out, figures)
     except KeyboardInterrupt as exc:
         if phase == "writing":
             kept = "" if not isinstance(exc, Interrupted) else " before its next file"
@@ -300,7 +300,8 @@ def _execute(scenario: Scenario, out: Path) -> None:
     total = time.perf_counter() - start
     console.print(metrics_table(metrics, title=f"{scenario.name}: metrics"))
     console.print(
-        f"wrote {escape(str(out))}/results.nc, metrics.json and {_figures_written(drawn)}  "
+        f"wrote {escape(str(out))}/results.nc, metrics.json and "
+        f"{_figures_written(drawn) if figures else 'no figures (--no-figures)'}  "
         f"(simulation {metrics['sim_wall_s']:.2f} s for {metrics['n_steps']} steps, "
         f"compile {ds.attrs['compile_s']:.1f} s, total {total:.1f} s)",
         highlight=False,
@@ -341,6 +342,13 @@ def run(
         ),
     ] = None,
     set_: SetOption = None,
+    figures: Annotated[
+        bool,
+        typer.Option(
+            "--figures/--no-figures",
+            help="Draw the figures (the data and metrics are written either way).",
+        ),
+    ] = True,
 ) -> None:
     """Run a scenario and write results.nc, metrics.json and figures."""
     from .scenario import ScenarioError, parse_overrides
@@ -350,7 +358,7 @@ def run(
         sc = _load(scenario, overrides)
     except ScenarioError as exc:
         raise _fail(str(exc)) from None
-    _execute(sc, out or _default_folder(Path("out"), sc.name, overrides))
+    _execute(sc, out or _default_folder(Path("out"), sc.name, overrides), figures)
 
 
 @app.command()

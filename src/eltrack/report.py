@@ -12,7 +12,7 @@ from rich.table import Table
 from .atomic import atomic_path
 from .interrupts import Interrupted, stop_requests
 from .metrics import compute_metrics, write_json
-from .plots import PAPER_FIGURES, save_paper_figures, thin
+from .plots import PAPER_FIGURES, remove_figure, save_paper_figures, thin
 from .result import save_dataset
 
 __all__ = ["INCOMPLETE", "metrics_table", "write_run", "write_run_folder"]
@@ -55,7 +55,9 @@ def write_run(
     return metrics
 
 
-def write_run_folder(ds: xr.Dataset, out_dir: str | Path) -> tuple[dict[str, Any], list[Path]]:
+def write_run_folder(
+    ds: xr.Dataset, out_dir: str | Path, figures: bool = True
+) -> tuple[dict[str, Any], list[Path]]:
     """Write a run's folder: ``results.nc``, the figures, then ``metrics.json``.
 
     The folder is marked incomplete (a file :data:`INCOMPLETE`, which says so) before the
@@ -64,6 +66,16 @@ def write_run_folder(ds: xr.Dataset, out_dir: str | Path) -> tuple[dict[str, Any
     writing it again replaces whatever an interrupted write left (a figure the run cannot
     have is removed, :func:`eltrack.plots.save_paper_figures`). A first Ctrl-C during the
     write is noted and the write stops before its next file (:mod:`eltrack.interrupts`).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        The run.
+    out_dir : str or Path
+        The folder.
+    figures : bool
+        Draw the figures (a few seconds for a short run); without them the folder holds no
+        figure at all, an earlier run's included, so none can be taken for this run's.
 
     Returns
     -------
@@ -84,7 +96,7 @@ def write_run_folder(ds: xr.Dataset, out_dir: str | Path) -> tuple[dict[str, Any
     (out / "metrics.json").unlink(missing_ok=True)
     metrics = compute_metrics(ds)
     written: list[Path] = []
-    figures: list[Path] = []
+    drawn: list[Path] = []
     with stop_requests() as stop_requested:
 
         def next_file() -> None:
@@ -93,17 +105,20 @@ def write_run_folder(ds: xr.Dataset, out_dir: str | Path) -> tuple[dict[str, Any
 
         save_dataset(ds, out / "results.nc")
         written.append(out / "results.nc")
-        thinned = thin(ds)
+        thinned = thin(ds) if figures else ds
         for name in PAPER_FIGURES:
             next_file()
-            drawn = save_paper_figures(thinned, out, (name,))
-            figures += drawn
-            written += drawn
+            if not figures:
+                remove_figure(out, name)
+                continue
+            paths = save_paper_figures(thinned, out, (name,))
+            drawn += paths
+            written += paths
         next_file()
         write_json(metrics, out / "metrics.json")
         written.append(out / "metrics.json")
     (out / INCOMPLETE).unlink()
-    return metrics, figures
+    return metrics, drawn
 
 
 def _fmt(value: Any) -> str:
