@@ -25,7 +25,7 @@ import numpy as np
 import xarray as xr
 
 from ..atomic import atomic_path, check_writable
-from ..metrics import metric_names
+from ..metrics import METRIC_NAMES
 from .spec import Campaign, CampaignError, campaign_from_manifest, flatten
 
 try:
@@ -313,6 +313,12 @@ def combine(parts: list[xr.Dataset], campaign: Campaign) -> xr.Dataset:
     return _finalize(ds, campaign)
 
 
+def _metric_names(ds: xr.Dataset) -> list[str]:
+    per_unit = [str(name) for name in ds.data_vars if str(name).startswith("rms_z1_")]
+    at = METRIC_NAMES.index("rms_z1") + 1
+    return [*METRIC_NAMES[:at], *per_unit, *METRIC_NAMES[at:]]
+
+
 def _finalize(ds: xr.Dataset, campaign: Campaign) -> xr.Dataset:
     ds = ds.sortby("run")
     for name in ds.data_vars:
@@ -326,9 +332,11 @@ def _finalize(ds: xr.Dataset, campaign: Campaign) -> xr.Dataset:
         "runs_planned": campaign.runs,
         "runs_done": int(ds.sizes.get("run", 0)),
         "parameters": list(campaign.keys),
-        # With the per-unit RMS of z1 of the base scenario's plant; a folder of an eltrack
-        # that did not store them lacks their arrays, which the tables then leave out.
-        "metrics": list(metric_names(campaign.scenario.build()[0].coordinate_units)),
+        # With the per-unit RMS of z1 that the chunks hold (in the order the chunks made them,
+        # the plant's units' order); a folder of an eltrack that did not store them lacks
+        # their arrays, which the tables then leave out. Read from the data, not by building
+        # the plant again (a URDF or a user's module would be loaded for a list of names).
+        "metrics": _metric_names(ds),
         "scenario": campaign.scenario.to_toml(),
         "spec": campaign.text,
     }
