@@ -15,11 +15,21 @@ from eltrack.nn.rbf import RBFNetwork  # noqa: E402
 
 BOX_LO = [-10.0, -10.0, -10.0, -2.0, -2.0, -2.0]
 BOX_HI = [10.0, 10.0, 10.0, 2.0, 2.0, 2.0]
+# The two-coordinate network of examples/user_plant.py and the arm2 scenario: Q = 50 nodes over
+# the positions and rates their references visit. Q is fixed at compile time, so every n = 2
+# test under the paper's law shares one compiled loop per plant kind by using this network.
+ARM_LO = [-0.5, -0.5, -1.0, -1.0]
+ARM_HI = [1.5, 1.5, 1.0, 1.0]
 
 
 @pytest.fixture(scope="session")
 def network() -> RBFNetwork:
     return RBFNetwork.uniform_box(50, BOX_LO, BOX_HI, 3.0, 0)
+
+
+@pytest.fixture(scope="session")
+def arm_network() -> RBFNetwork:
+    return RBFNetwork.uniform_box(50, ARM_LO, ARM_HI, 2.0, 0)
 
 
 @pytest.fixture(scope="session")

@@ -108,7 +108,9 @@ def test_a_run_that_stops_between_records_and_its_neighbours_match_single_runs(s
 
 
 def test_runs_with_other_shapes_form_their_own_group(components):
-    small = _runs([{"controller.rbf.nodes": 7, "controller.rbf.seed": 3}])[0]
+    # A run of the arm2 scenario (n = 2): other state, parameter and network sizes, and the
+    # closed loop its own tests compile.
+    small = load_scenario("arm2", {"simulation.horizon": HORIZON}).build()
     mixed = [components[0], small, components[1]]
     runs, timings = simulate_batch(mixed, DT, HORIZON, threads=1)
     assert timings.groups == 2

@@ -14,7 +14,7 @@ import dask
 import numpy as np
 import pytest
 from campaign_specs import ELTRACK, ROOT, write_spec
-from rounding import assert_datasets_close
+from rounding import assert_close, assert_datasets_close
 from scipy import stats
 from typer.testing import CliRunner
 
@@ -404,7 +404,6 @@ seed = 3
 [set]
 "simulation.horizon" = 3.0
 "simulation.late_start" = 1.0
-"controller.rbf.nodes" = 10
 [[vary]]
 key = "reference.amplitude[0]"
 distribution = "grid"
@@ -445,7 +444,8 @@ def test_a_model_that_raises_is_a_row_of_its_own(tmp_path, monkeypatch):
         alone = run_scenario(campaign.scenario_for(i))
         row = serial.sel(run=i)
         assert str(row["status"].values) == alone.attrs["status"]
-        assert float(row["rms_z1"]) == compute_metrics(alone)["rms_z1"]
+        # The chunk's batch kernel and the single-run driver: two compilations.
+        assert_close(float(row["rms_z1"]), compute_metrics(alone)["rms_z1"])
     assert "a model raised in the RK4 step to t = " in str(serial["status"].values[1])
     assert ": RuntimeError: theta beyond the table" in str(serial["status"].values[1])
     assert 0.0 < float(serial["stop_time"].values[1]) < 3.0

@@ -14,6 +14,8 @@ from scipy.linalg import expm
 from eltrack import load_scenario, ranb_controller, simulate
 from eltrack.controllers.base import MONITORS
 from eltrack.controllers.computed_torque import computed_torque_controller
+from eltrack.controllers.gain_rules import input_scale
+from eltrack.controllers.pid import pid_controller
 from eltrack.plants.el import el_plant
 from eltrack.plants.usv import usv_rhs
 from eltrack.result import make_dataset
@@ -206,15 +208,16 @@ def _allocating_ship_rhs(t, x, tau, params, xdot):
     usv_rhs(t, x, force, params, xdot)
 
 
-def test_a_user_kernel_that_allocates_runs_and_agrees_with_the_built_in(
-    plant, reference, controller
-):
+def test_a_user_kernel_that_allocates_runs_and_agrees_with_the_built_in(plant, reference):
     # The built-in ship is compiled without the runtime and from a stack copy of its state; a
     # user's kernel with a view and the runtime. Same arithmetic, two compilations: the same
-    # numbers to rounding (tests/rounding.py).
+    # numbers to rounding (tests/rounding.py). The plant's kernel is the subject, so any law
+    # serves: PID with the default gains, the cheapest closed loop to compile.
+    controller = pid_controller(3, B=input_scale("nominal", plant.nominal_inverse_inertia, 3))
     user = dataclasses.replace(plant, rhs=_allocating_ship_rhs)
     a = simulate(plant, reference, controller, dt=1e-3, horizon=0.2, record_every=1)
     b = simulate(user, reference, controller, dt=1e-3, horizon=0.2, record_every=1)
+    assert a.attrs["status"] == b.attrs["status"] == "ok"
     assert_close(b.eta.values, a.eta.values)
     assert_close(b.tau.values, a.tau.values)
 

@@ -13,8 +13,16 @@ from numba import njit
 from rounding import assert_close
 from typer.testing import CliRunner
 
-from eltrack import ScenarioError, el_plant, load_scenario, run_scenario, sinusoid_reference
+from eltrack import (
+    ScenarioError,
+    el_plant,
+    load_scenario,
+    pid_controller,
+    run_scenario,
+    sinusoid_reference,
+)
 from eltrack.cli import app
+from eltrack.controllers.gain_rules import input_scale
 from eltrack.plants.arm2 import arm2_plant, load_arm_parameters
 from eltrack.plants.user import load_user_module
 
@@ -246,11 +254,11 @@ def test_example_runs_compiled_and_numpy_with_the_same_result():
     assert z1[compiled.time.values >= 2.0].max() < 2 * 0.05 / 10.0
 
 
-def test_a_model_that_raises_keeps_the_run_before_it():
+def test_a_model_that_raises_keeps_the_run_before_it(arm_network):
     # A user's numpy gravity model fails part-way (an interpolation table left behind, say):
     # the run stops with the exception in its status and keeps what came before, exactly as
     # the same run without the failure had it.
-    from eltrack import RBFNetwork, compute_metrics, ranb_controller, simulate
+    from eltrack import compute_metrics, ranb_controller, simulate
     from eltrack.status import MODEL_RAISED
 
     module = load_user_module(str(EXAMPLE))
@@ -264,8 +272,8 @@ def test_a_model_that_raises_keeps_the_run_before_it():
 
     plant = el_plant(module.inertia, module.coriolis, gravity, initial_position=[0.3, 0.8])
     reference = sinusoid_reference(**module.REFERENCE)
-    network = RBFNetwork.uniform_box(20, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
-    controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05, Gamma_W=10.0,
+    # The example's law and network: the compiled loop of the example's numpy form.
+    controller = ranb_controller(2, arm_network, K1=10.0, K2=40.0, sigma=0.05, Gamma_W=10.0,
                                  C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
     every = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=1)
     calls.update(n=0)
@@ -673,10 +681,20 @@ def test_uncertainty_factors_scale_equation_1_exactly(rng, compiled):
         np.testing.assert_allclose(plant.derivative(0.0, x, tau)[3:], expected, rtol=1e-12)
 
 
+def _arm_pid(plant):
+    """The arm2 scenario's PID baseline (its [baselines.pid] gains, B = D(p(0)) of the model).
+
+    For tests whose subject is the plant or the driver: what they prove holds under any law,
+    and this one's compiled loop costs a fraction of the paper's law's.
+    """
+    B = input_scale("nominal", plant.nominal_inverse_inertia, 2)
+    return pid_controller(2, Kp=901.0, Ki=4010.0, Kd=60.0, B=B)
+
+
 def test_a_compiled_model_that_goes_wrong_mid_run_stops_the_run():
     # The initial check cannot see what a compiled function returns later: an array of
     # another shape must stop the run, not be read out of bounds.
-    from eltrack import RBFNetwork, compute_metrics, ranb_controller, simulate, simulate_batch
+    from eltrack import compute_metrics, simulate, simulate_batch
     from eltrack.metrics import run_metrics
     from eltrack.status import MODEL_RAISED, OK
 
@@ -700,11 +718,9 @@ def test_a_compiled_model_that_goes_wrong_mid_run_stops_the_run():
         ((D, V, gravity_short_later), MODEL_RAISED, "gravity returned an array of the wrong shape"),
     ]
     reference = sinusoid_reference(**module.REFERENCE)
-    network = RBFNetwork.uniform_box(10, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
     for terms, code, message in cases:
         plant = el_plant(*terms, initial_position=[0.3, 0.8])
-        controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05,
-                                     C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
+        controller = _arm_pid(plant)
         ds = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
         assert ds.attrs["status_code"] == code and message in ds.attrs["status"], terms
         assert "between t = " in ds.attrs["status"]  # the stretch of steps it unwound
@@ -719,7 +735,8 @@ def test_a_compiled_model_that_goes_wrong_mid_run_stops_the_run():
     assert [r.status for r in out] == [OK, code]
     assert out[1].stop_time == ds.attrs["stop_time"] and message in out[1].error
     alone = simulate(plant, calm, controller, dt=1e-3, horizon=2.0, record_every=10)
-    assert run_metrics(out[0])["rms_z1"] == compute_metrics(alone)["rms_z1"]
+    # The batch kernel and the single-run driver: two compilations (tests/rounding.py).
+    assert_close(run_metrics(out[0])["rms_z1"], compute_metrics(alone)["rms_z1"])
 
 
 @njit
@@ -731,13 +748,13 @@ def _gravity_nan_past_055(p):
 
 
 @pytest.mark.parametrize("compiled", [False, True])
-def test_a_plant_function_that_returns_nan_mid_run_is_named(compiled):
+def test_a_plant_function_that_returns_nan_mid_run_is_named(compiled, arm_network):
     # Fed on through the rate, the NaN would reach the law at the next RK4 stage and read as
     # "control not finite": the run stops at the stage that called the function, naming it,
     # that stage's time and state, and what it returned.
     import re
 
-    from eltrack import RBFNetwork, ranb_controller, simulate, simulate_batch
+    from eltrack import ranb_controller, simulate, simulate_batch
     from eltrack.status import NONFINITE_PLANT
 
     module = load_user_module(str(EXAMPLE))
@@ -746,9 +763,15 @@ def test_a_plant_function_that_returns_nan_mid_run_is_named(compiled):
                                                                       module.coriolis)  # fmt: skip
     plant = el_plant(D, V, gravity, initial_position=[0.3, 0.8])
     assert plant.metadata["compiled"] is compiled
-    network = RBFNetwork.uniform_box(10, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
-    controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05,
-                                 C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
+    # The numpy form under the example's law and network (its compiled loop); the compiled
+    # form under PID, whose control of a NaN state is as NaN as the law's: either law reads
+    # the fed-on NaN as "control not finite", so the check of the plant's functions is what
+    # this test sees.
+    if compiled:
+        controller = _arm_pid(plant)
+    else:
+        controller = ranb_controller(2, arm_network, K1=10.0, K2=40.0, sigma=0.05,
+                                     C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
     reference = sinusoid_reference(**module.REFERENCE)
     ds = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
     assert ds.attrs["status_code"] == NONFINITE_PLANT
@@ -774,9 +797,9 @@ def test_a_plant_function_that_returns_nan_mid_run_is_named(compiled):
         assert ds.attrs["status"].endswith(run.error)
 
 
-def test_a_disturbance_that_returns_nan_mid_run_is_named():
+def test_a_disturbance_that_returns_nan_mid_run_is_named(arm_network):
     # d(t) is no function of the state: NaN from t = 0.5 s on, where D, V and G are finite.
-    from eltrack import RBFNetwork, ranb_controller, simulate
+    from eltrack import ranb_controller, simulate
     from eltrack.status import NONFINITE_PLANT
 
     module = load_user_module(str(EXAMPLE))
@@ -786,8 +809,7 @@ def test_a_disturbance_that_returns_nan_mid_run_is_named():
 
     plant = el_plant(module.inertia, module.coriolis, module.gravity, [0.3, 0.8],
                      disturbance=disturbance)  # fmt: skip
-    network = RBFNetwork.uniform_box(10, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
-    controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05,
+    controller = ranb_controller(2, arm_network, K1=10.0, K2=40.0, sigma=0.05,
                                  C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
     reference = sinusoid_reference(**module.REFERENCE)
     ds = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
@@ -800,10 +822,10 @@ def test_a_disturbance_that_returns_nan_mid_run_is_named():
     )
 
 
-def test_an_evaluate_that_skips_a_term_later_stops_the_run():
+def test_an_evaluate_that_skips_a_term_later_stops_the_run(arm_network):
     # A PythonModel of the user's own whose evaluate stops writing G once theta > 0.55: the
     # buffer it fills is NaN at every call, so the run stops instead of reading stale memory.
-    from eltrack import RBFNetwork, ranb_controller, simulate
+    from eltrack import ranb_controller, simulate
     from eltrack.plants.el import PythonModel, model_plant
     from eltrack.status import NONFINITE_STATE
 
@@ -831,8 +853,7 @@ def test_an_evaluate_that_skips_a_term_later_stops_the_run():
             return module.gravity(p)
 
     plant = model_plant(Forgetful(), [0.3, 0.8])
-    network = RBFNetwork.uniform_box(10, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
-    controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05,
+    controller = ranb_controller(2, arm_network, K1=10.0, K2=40.0, sigma=0.05,
                                  C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
     reference = sinusoid_reference(**module.REFERENCE)
     ds = simulate(plant, reference, controller, dt=1e-3, horizon=2.0, record_every=10)
@@ -929,10 +950,10 @@ def test_the_closed_loop_over_any_numpy_model_is_compiled_once_and_cached_on_dis
     assert probes[1] == {"status": 0, "hits": 1, "misses": 0}, probes
 
 
-def test_a_keyboard_interrupt_inside_a_numpy_model_goes_on_up():
+def test_a_keyboard_interrupt_inside_a_numpy_model_goes_on_up(arm_network):
     # A second Ctrl-C lands in whatever Python code the main thread runs, a model's included:
     # it is not the model's failure, and it stops the caller as it would anywhere else.
-    from eltrack import RBFNetwork, ranb_controller, simulate
+    from eltrack import ranb_controller, simulate
 
     module = load_user_module(str(EXAMPLE))
     calls = {"n": 0}
@@ -944,9 +965,8 @@ def test_a_keyboard_interrupt_inside_a_numpy_model_goes_on_up():
         return module.gravity(p)
 
     plant = el_plant(module.inertia, module.coriolis, gravity, initial_position=[0.3, 0.8])
-    # The law of the test above: the same compiled loop.
-    network = RBFNetwork.uniform_box(20, [-0.5, -0.5, -1.0, -1.0], [1.5, 1.5, 1.0, 1.0], 2.0, 0)
-    controller = ranb_controller(2, network, K1=10.0, K2=40.0, sigma=0.05, Gamma_W=10.0,
+    # The example's law and network: the same compiled loop as its numpy form.
+    controller = ranb_controller(2, arm_network, K1=10.0, K2=40.0, sigma=0.05, Gamma_W=10.0,
                                  C2_hat_init=plant.nominal_inverse_inertia)  # fmt: skip
     reference = sinusoid_reference(**module.REFERENCE)
     with pytest.raises(KeyboardInterrupt):
