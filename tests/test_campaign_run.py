@@ -79,7 +79,8 @@ def test_results_do_not_depend_on_workers_or_chunks(tmp_path, client):
         assert (out / name).is_file(), name
     worst = int(np.argmax(two["rms_z1"].values))
     replay = json.loads((out / "worst_run" / "metrics.json").read_text())
-    assert replay["rms_z1"] == two["rms_z1"].values[worst]
+    # The replay is the single-run driver's, the row the batch kernel's (tests/rounding.py).
+    assert_close(replay["rms_z1"], two["rms_z1"].values[worst])
     assert "| rms_z1 | 10 |" in (out / "summary.md").read_text()
     # The replay's files went out as one task each: every figure and the data file are there.
     written = {p.name for p in (out / "worst_run").iterdir()}
