@@ -23,7 +23,7 @@ import xarray as xr
 
 from .metrics import compute_metrics
 from .plots import PAPER_FIGURES, thin
-from .report import write_run
+from .report import write_run_folder
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -110,14 +110,17 @@ class ResultAccessor:
         Parameters
         ----------
         folder : str or Path
-            Created if missing; files of the same names are replaced, each whole.
+            Created if missing; files of the same names are replaced, each whole. The folder
+            is marked incomplete while it is written, as ``eltrack run`` marks it
+            (:func:`eltrack.report.write_run_folder`).
         figures : bool
-            Draw the figures too (a second or so); ``False`` writes the two data files.
+            Draw the figures too (a few seconds); ``False`` writes the two data files and
+            leaves no earlier run's figure in the folder.
 
         Returns
         -------
         Path
             ``folder``.
         """
-        write_run(self._ds, folder, figures=figures)
+        write_run_folder(self._ds, folder, figures)
         return Path(folder)
