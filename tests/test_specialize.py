@@ -79,3 +79,13 @@ def test_law_key_reads_its_own_sources_only() -> None:
     names = {Path(f).name for f in reach.files}
     assert {"ranb.py", "linalg.py", "rbf.py"} <= names
     assert not names & {"cli.py", "campaign.py", "scenario.py", "plots.py"}
+
+
+def test_every_binding_is_in_the_key(tmp_path: Path) -> None:
+    # The batch kernel binds PARALLEL, which its template does not read, to keep the parallel
+    # and the serial compilation (numba's `parallel` option) in two cache entries: numba's
+    # index does not record the option, and the parallel kernel loaded the serial one's code.
+    module, _, _ = _write_modules(tmp_path, "binding")
+    serial = specialize(module.template, {"SIZE": 3, "PARALLEL": False}).__qualname__
+    parallel = specialize(module.template, {"SIZE": 3, "PARALLEL": True}).__qualname__
+    assert serial != parallel

@@ -12,11 +12,12 @@ Cache keys. Numba checks only the stamp of the file that holds the template, so 
 qualified name carries a digest of what its machine code can depend on: the source files of
 every function the template reaches through its globals, closures and module attributes, all
 the way down (the kernels it is specialized with, the law's linear algebra, the bridge to a
-Python model, a user's module), the values of the constants it reads, and the versions of
-Python, NumPy, numba and llvmlite with the host CPU's name and features. An edit of one file
-recompiles only the compositions whose code comes from it, and a stale cache entry is never
-loaded. Compositions with kernels that are not importable module-level functions (closures,
-a user's interactive code) are compiled without the disk cache.
+Python model, a user's module), the values of the constants it reads and of every name the
+specialization binds, and the versions of Python, NumPy, numba and llvmlite with the host
+CPU's name and features. An edit of one file recompiles only the compositions whose code comes
+from it, and a stale cache entry is never loaded. Compositions with kernels that are not
+importable module-level functions (closures, a user's interactive code) are compiled without
+the disk cache.
 
 Placeholders. A template's module binds each name that :func:`specialize` must supply to
 :data:`UNBOUND`; specializing a template that reads one left unbound is an error that names it.
@@ -203,9 +204,14 @@ class _Reach:
             self.constants.append(f"{label}={_constant(value)}")
 
 
-def _digest(template: types.FunctionType, glb: dict[str, Any]) -> str:
+def _digest(template: types.FunctionType, glb: dict[str, Any], namespace: dict[str, Any]) -> str:
     reach = _Reach()
     reach.function(template, glb)
+    # Every binding counts, read by the template or not: a caller may bind a name only to
+    # tell two compilations apart that differ in their options (a parallel and a serial batch
+    # kernel of one template), which numba's cache index does not record.
+    for key in sorted(namespace):
+        reach.value(f"namespace:{key}", namespace[key])
     h = hashlib.sha256(_environment())
     for entry in reach.constants:
         h.update(entry.encode())
@@ -253,7 +259,7 @@ def specialize(template: Any, namespace: dict[str, Any]) -> Any:
     fn = types.FunctionType(
         template.__code__, glb, template.__name__, template.__defaults__, template.__closure__
     )
-    fn.__qualname__ = f"{template.__qualname__}_{_digest(fn, glb)}"
+    fn.__qualname__ = f"{template.__qualname__}_{_digest(fn, glb, namespace)}"
     fn.__module__ = template.__module__
     fn.__doc__ = template.__doc__
     return fn
