@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import xarray as xr
 from campaign_specs import chunk_files, distributed, two_workers, write_spec
-from rounding import assert_close, assert_datasets_close
+from rounding import assert_close
 from typer.testing import CliRunner
 
 from eltrack.campaign import (
@@ -45,22 +45,21 @@ def test_results_do_not_depend_on_workers_or_chunks(tmp_path, client):
         n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40
     )
     with distributed.Client(one_worker) as c1:
-        # One worker, five runs a chunk, the parallel kernel on two threads.
-        one = run_campaign(campaign, None, client=c1, chunk_size=5, threads=2).dataset
+        # One worker, five runs a chunk. (The parallel kernel against the serial one is
+        # test_campaign_spec's run_chunk comparison: a cold compile of the parallel kernel in
+        # this worker process would add some 20 s and prove nothing more here.)
+        one = run_campaign(campaign, None, client=c1, chunk_size=5).dataset
     one_worker.close()
     assert list(two["run"].values) == list(range(10))
-    # The parallel batch kernel (two threads) and the serial one are two compilations of the
-    # same arithmetic: equal to rounding (tests/rounding.py); the draws and statuses exactly.
-    for name in (*campaign.keys, "status_code", "status", "stop_time"):
+    # The same serial kernel in another process and other chunks: the same bits.
+    for name in (*campaign.keys, "status_code", "status", "stop_time", *METRIC_NAMES, "p", "z1"):
         np.testing.assert_array_equal(one[name].values, two[name].values, err_msg=name)
-    for name in (*METRIC_NAMES, "p", "z1"):
-        assert_close(one[name].values, two[name].values, err_msg=name)
     assert (two["status_code"].values == OK).all()
     # What the folder holds is what the call returned, and each run is the run simulate gives.
     reread = open_campaign(tmp_path / "two")
     xr.testing.assert_identical(reread, two)
-    # And without a folder, the same Dataset (to the other kernel's rounding).
-    assert_datasets_close(one, two)
+    # And without a folder, the same Dataset.
+    xr.testing.assert_identical(one, two)
     ds = run_scenario(campaign.scenario_for(6).with_overrides({"simulation.record_every": 250}))
     metrics = compute_metrics(ds)
     # The single-run driver: another compilation again.
