@@ -16,11 +16,12 @@ import xarray as xr
 from rich.table import Table
 
 from ..controllers.registry import controller_kind, controller_kinds
-from ..metrics import METRIC_NAMES, metric_names, write_json, z1_units
+from ..metrics import METRIC_NAMES, write_json
 from ..plots import remove_figure, save_figure, subplots
 from ..result import component_units
 from ..scenario import BaselinesConfig, Scenario
 from ..tables import format_value, rich_table, to_csv, to_markdown, write_text
+from .tables_of_runs import actuator_names, table_metric_names
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -96,19 +97,13 @@ class Comparison:
     @property
     def actuators(self) -> list[str]:
         """Names of the actuator components (from the first run that has a result)."""
-        for run in self.runs:
-            if run.dataset is not None:
-                return [str(a) for a in run.dataset.actuator.values]
-        return []
+        return actuator_names(run.dataset for run in self.runs)
 
     @property
     def metric_names(self) -> tuple[str, ...]:
         """The metrics of the table: :data:`~eltrack.metrics.METRIC_NAMES` with the plant's
         per-unit RMS of z1 (from the first run that has a result)."""
-        for run in self.runs:
-            if run.dataset is not None:
-                return metric_names(z1_units(run.dataset))
-        return METRIC_NAMES
+        return table_metric_names(run.dataset for run in self.runs)
 
     def rows(self) -> list[dict[str, Any]]:
         """One dict per controller: ``controller``, the notes §7 metrics, ``status``."""

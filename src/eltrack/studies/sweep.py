@@ -28,10 +28,11 @@ from rich.table import Table
 from ..controllers.ranb_config import RanbControllerConfig
 from ..experiment import run_scenario
 from ..interrupts import Interrupted, kept_on_interrupt
-from ..metrics import METRIC_NAMES, compute_metrics, metric_names, write_json, z1_units
+from ..metrics import compute_metrics, write_json
 from ..plots import remove_figure, save_figure, subplots
 from ..scenario import Scenario, ScenarioError, python_value
 from ..tables import format_value, rich_table, to_csv, to_markdown, write_text
+from .tables_of_runs import actuator_names, table_metric_names
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -169,19 +170,13 @@ class Sweep:
     @property
     def actuators(self) -> list[str]:
         """Names of the actuator components."""
-        for pt in self.points:
-            if pt.dataset is not None:
-                return [str(a) for a in pt.dataset.actuator.values]
-        return []
+        return actuator_names(pt.dataset for pt in self.points)
 
     @property
     def metric_names(self) -> tuple[str, ...]:
         """The metrics of the table: :data:`~eltrack.metrics.METRIC_NAMES` with the plant's
         per-unit RMS of z1 (from the first point that has a result)."""
-        for pt in self.points:
-            if pt.dataset is not None:
-                return metric_names(z1_units(pt.dataset))
-        return METRIC_NAMES
+        return table_metric_names(pt.dataset for pt in self.points)
 
     @property
     def has_theorem(self) -> bool:
