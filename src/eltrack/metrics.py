@@ -46,6 +46,7 @@ __all__ = [
     "metrics_from_accumulators",
     "rms_z1_by_unit",
     "unit_groups",
+    "with_per_unit",
     "run_metrics",
     "write_json",
 ]
@@ -114,9 +115,14 @@ def unit_groups(units: Sequence[str]) -> dict[str, list[int]]:
 def metric_names(units: Sequence[str] | None = None) -> tuple[str, ...]:
     """:data:`METRIC_NAMES` with, after ``rms_z1``, the per-unit RMS of a plant whose
     coordinates have these units (none without ``units``)."""
-    groups = tuple(unit_groups(units)) if units is not None else ()
+    return with_per_unit(tuple(unit_groups(units)) if units is not None else ())
+
+
+def with_per_unit(per_unit: Sequence[str]) -> tuple[str, ...]:
+    """:data:`METRIC_NAMES` with the given per-unit RMS names (``rms_z1_<group>``) after
+    ``rms_z1``."""
     at = METRIC_NAMES.index("rms_z1") + 1
-    return (*METRIC_NAMES[:at], *groups, *METRIC_NAMES[at:])
+    return (*METRIC_NAMES[:at], *per_unit, *METRIC_NAMES[at:])
 
 
 def metrics_from_accumulators(

@@ -25,7 +25,7 @@ import numpy as np
 import xarray as xr
 
 from ..atomic import atomic_path, check_writable
-from ..metrics import METRIC_NAMES
+from ..metrics import with_per_unit
 from .spec import Campaign, CampaignError, campaign_from_manifest, flatten
 
 try:
@@ -314,9 +314,7 @@ def combine(parts: list[xr.Dataset], campaign: Campaign) -> xr.Dataset:
 
 
 def _metric_names(ds: xr.Dataset) -> list[str]:
-    per_unit = [str(name) for name in ds.data_vars if str(name).startswith("rms_z1_")]
-    at = METRIC_NAMES.index("rms_z1") + 1
-    return [*METRIC_NAMES[:at], *per_unit, *METRIC_NAMES[at:]]
+    return list(with_per_unit([str(n) for n in ds.data_vars if str(n).startswith("rms_z1_")]))
 
 
 def _finalize(ds: xr.Dataset, campaign: Campaign) -> xr.Dataset:
