@@ -7,7 +7,7 @@ model error, 100 s at dt = 1 ms unless ``--horizon`` says otherwise):
 2. the kernel's compile cost: with an empty numba cache (a fresh process, a fresh cache
    directory) and with the cache warm, the time to have the batch kernel ready;
 3. the batch kernel on one thread (a few runs), then called directly in this process on every
-   run of the campaign, numba threads on every core: µs per run-step per core (wall time x
+   run of the campaign, one thread per core: µs per run-step per core (wall time x
    cores / run-steps);
 4. ``eltrack campaign`` on the same runs, as a command, timed from start to exit (cluster
    start, workers, chunk files, runs.csv, summaries, figures, worst-run replay), and its ratio

@@ -61,6 +61,19 @@ def test_batch_metrics_bit_identical_to_simulate(components, one_by_one, threads
         assert_close(res.fault_value, ds.attrs["fault_value"])
 
 
+def test_threads_share_out_one_kernel_bit_for_bit(components):
+    # Threads run row slices through the one compiled batch kernel: whatever the count and
+    # the slices, each run computes the same bits (the diverging run included).
+    serial, _ = simulate_batch(components, DT, HORIZON, record_every=50, threads=1)
+    threaded, timings = simulate_batch(components, DT, HORIZON, record_every=50, threads=2)
+    assert timings.threads == 2
+    for a, b in zip(serial, threaded, strict=True):
+        assert (a.status, a.k_done) == (b.status, b.k_done)
+        np.testing.assert_array_equal(a.acc, b.acc)
+        np.testing.assert_array_equal(a.rec_y, b.rec_y)
+        np.testing.assert_array_equal(a.rec_aux, b.rec_aux)
+
+
 def test_the_diverging_run_stops_and_the_others_finish(components, one_by_one):
     runs, _ = simulate_batch(components, DT, HORIZON, threads=2)
     codes = [r.status for r in runs]

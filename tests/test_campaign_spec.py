@@ -13,8 +13,9 @@ from pathlib import Path
 import dask
 import numpy as np
 import pytest
+import xarray as xr
 from campaign_specs import ELTRACK, ROOT, write_spec
-from rounding import assert_close, assert_datasets_close
+from rounding import assert_close
 from scipy import stats
 from typer.testing import CliRunner
 
@@ -435,8 +436,8 @@ def test_a_model_that_raises_is_a_row_of_its_own(tmp_path, monkeypatch):
     runs = tuple((i, campaign.overrides(i)) for i in range(campaign.runs))
     serial = run_chunk(ChunkTask(scenario=base, runs=runs, series_every=10, threads=1))
     threaded = run_chunk(ChunkTask(scenario=base, runs=runs, series_every=10, threads=2))
-    # The serial and the parallel batch kernel: two compilations (tests/rounding.py).
-    assert_datasets_close(serial.drop_attrs(), threaded.drop_attrs())
+    # One compiled batch kernel, on one thread or on slices in two: the same bits.
+    xr.testing.assert_identical(serial.drop_attrs(), threaded.drop_attrs())
     codes = serial["status_code"].values
     # Grid point 1 (amplitude 0.6 around 0.3 rad) passes 0.7 rad; point 0 never does.
     assert list(codes) == [OK, MODEL_RAISED, OK, MODEL_RAISED]

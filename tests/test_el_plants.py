@@ -726,9 +726,9 @@ def test_a_compiled_model_that_goes_wrong_mid_run_stops_the_run():
         assert "between t = " in ds.attrs["status"]  # the stretch of steps it unwound
         # theta passes 0.55 rad about 0.76 s in (0.3 + 0.5 sin 0.7 t).
         assert 0.6 < ds.attrs["stop_time"] < 0.9
-    # In a threaded batch the raise unwinds the kernel (numba may not report it at all: the
-    # sentinel status of a run it did not finish tells); the group then runs one at a time:
-    # the raising run is the single run's, and a run that stays below 0.55 rad is not lost.
+    # In a threaded batch the raise ends the slice of runs it came in; the group then runs
+    # one at a time: the raising run is the single run's, and a run that stays below
+    # 0.55 rad is not lost.
     calm = sinusoid_reference([0.3, 0.8], [0.1, 0.2], [0.7, 1.1])
     runs = [(plant, calm, controller), (plant, reference, controller)]
     out, _ = simulate_batch(runs, 1e-3, 2.0, record_every=10, threads=2)

@@ -82,9 +82,9 @@ def test_law_key_reads_its_own_sources_only() -> None:
 
 
 def test_every_binding_is_in_the_key(tmp_path: Path) -> None:
-    # The batch kernel binds PARALLEL, which its template does not read, to keep the parallel
-    # and the serial compilation (numba's `parallel` option) in two cache entries: numba's
-    # index does not record the option, and the parallel kernel loaded the serial one's code.
+    # A binding the template does not read still keys the entry: numba's index does not
+    # record compile options (`parallel`, `fastmath`), so a composition whose bindings select
+    # them needs an entry of its own (a parallel kernel once loaded a serial one's code).
     module, _, _ = _write_modules(tmp_path, "binding")
     serial = specialize(module.template, {"SIZE": 3, "PARALLEL": False}).__qualname__
     parallel = specialize(module.template, {"SIZE": 3, "PARALLEL": True}).__qualname__

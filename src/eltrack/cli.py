@@ -396,7 +396,7 @@ def campaign(
     ] = None,
     threads: Annotated[
         int | None,
-        typer.Option(help="Numba threads per chunk (default: cores / local workers)."),
+        typer.Option(help="Threads per chunk (default: cores / local workers)."),
     ] = None,
 ) -> None:
     """Run a campaign of many runs (Monte Carlo, sweeps) on Dask; resumable."""

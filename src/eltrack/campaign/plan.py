@@ -32,7 +32,7 @@ class ChunkTask:
     series_every : int
         Keep every k-th sample of ``p``, ``z1`` and the actuator force; 0 keeps none.
     threads : int
-        Numba threads for the kernel call.
+        Threads for the batch call (eltrack.sim.batch_kernel.run_batch).
     """
 
     scenario: dict[str, Any]

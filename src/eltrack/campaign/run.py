@@ -151,7 +151,7 @@ def run_campaign(
         Largest number of runs per chunk (default: the spec's, else
         :func:`eltrack.campaign.plan.default_chunk_size`).
     threads : int, optional
-        Numba threads per chunk (default: cores / workers on the local cluster, else 1).
+        Threads per chunk (default: cores / workers on the local cluster, else 1).
     progress : callable, optional
         ``progress(runs_done, runs_total, phase)``, called as chunks finish.
     report : bool

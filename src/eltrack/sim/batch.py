@@ -101,7 +101,8 @@ def simulate_batch(
         0 (default) keeps only the metric accumulators; k > 0 also records every k-th sample
         (:meth:`BatchRun.raw`).
     threads : int, optional
-        Numba threads per call (default: all); 1 runs the serial kernel.
+        Threads per call (default: the cores, :func:`~eltrack.sim.batch_kernel.run_batch`);
+        the runs' results do not depend on it.
     compiled : bool, optional
         Force compiled or interpreted execution (default: compiled when possible).
 
@@ -150,8 +151,7 @@ def simulate_batch(
             # stopped its run, but the journal cannot say which run it was.
             unattributed = bool(bridge.raised_since(position, this_thread=False))
         except Exception:  # noqa: BLE001 - a compiled user model raised in one of the runs
-            # The call unwinds every run of the group (from its threads numba reports a bare
-            # SystemError).
+            # The exception ends the slice of runs it was raised in.
             unattributed = True
         if unattributed:
             # Each runs alone, so that the one whose model raised is a run of its own

@@ -1,7 +1,7 @@
 """The batch kernel: many closed-loop runs in one compiled call (architecture: "a batch
 over runs"), and :func:`run_batch`, the call over one group of runs that stack.
 
-The batch kernel is a loop over runs (``numba.prange``) whose body is the recording driver
+The batch kernel is a loop over runs whose body is the recording driver
 ``advance`` of :func:`eltrack.sim.closed_loop.build_closed_loop`: the same right-hand side, the
 same RK4 step, the same per-step accumulators as a single run. A run in a batch therefore
 computes exactly what :func:`eltrack.simulate` computes for it, bit for bit; only
@@ -10,6 +10,10 @@ reference ``R``, controller ``C``) and of the initial states. Its scratch, ``aux
 work arrays are allocated once, at the start of its loop iteration; ``advance`` allocates
 nothing per step and takes its reference-count-free views once per run
 (:mod:`eltrack._jit.borrow`).
+
+Threads share the runs out in slices, each slice one call of the same compiled kernel without
+the GIL (:func:`run_batch`): a threaded batch is the serial batch, bit for bit, and a process
+compiles one batch kernel per composition, not a second one for numba's threading layer.
 
 What is recorded is the caller's choice: the metric accumulators always (they are folded in at
 every step, whatever the decimation), the state and ``aux`` rows of every ``record_every``-th
@@ -24,15 +28,17 @@ per group; :func:`run_batch`, the low-level call, rejects arrays that do not sta
 
 from __future__ import annotations
 
+import threading
 import time as _time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 from numba.core.caching import NullCache
 
 from .._jit.specialize import UNBOUND, specialize
@@ -51,14 +57,14 @@ WORK_ROWS = 7
 
 # Globals of the batch template, bound per closed loop by ``specialize`` (as the closed
 # loop's own drivers are).
-NY = SCRATCH = STAGE = AUX = FAULT = PARALLEL = advance = UNBOUND
+NY = SCRATCH = STAGE = AUX = FAULT = advance = UNBOUND
 
 
 def _batch_template(
     P, R, C, Y0, n_steps, dt, record_every, t_late, rec_y, rec_aux, acc, out_i, out_f
 ):
     """Every run of the batch through the closed loop's driver ``advance``."""
-    for r in prange(P.shape[0]):
+    for r in range(P.shape[0]):
         y = Y0[r].copy()
         scratch = np.zeros(SCRATCH)
         aux = np.zeros(AUX)
@@ -99,17 +105,13 @@ def _disk_cached(dispatcher: Any) -> bool:
 
 
 @lru_cache(maxsize=64)
-def batch_kernel(loop: ClosedLoop, parallel: bool = True) -> Callable:
+def batch_kernel(loop: ClosedLoop) -> Callable:
     """The compiled batch kernel of a closed loop (built once per process and loop).
 
     Parameters
     ----------
     loop : ClosedLoop
         From :func:`eltrack.sim.closed_loop.build_closed_loop`.
-    parallel : bool
-        Spread the runs over numba's threads (``prange``); False gives the same loop compiled
-        without the threading layer, for callers that are already parallel (a Dask worker
-        thread).
 
     Returns
     -------
@@ -137,16 +139,16 @@ def batch_kernel(loop: ClosedLoop, parallel: bool = True) -> Callable:
             "STAGE": loop.stage,
             "AUX": loop.layout.size,
             "FAULT": loop.layout.fault,
-            "PARALLEL": bool(parallel),
         },
     )
     if not loop.compiled:
         return fn
-    # Without the GIL: a Dask worker's event loop answers the scheduler and sends finished
-    # chunks while the next one runs (with it, a chunk's result waited for the end of the
-    # next), and chunks in the threads of one worker run side by side. A Python model's
-    # callback (eltrack._jit.bridge) takes the GIL for itself.
-    return njit(parallel=bool(parallel), cache=_disk_cached(loop.advance), nogil=True)(fn)
+    # Without the GIL: the threads of run_batch run their slices side by side, a Dask
+    # worker's event loop answers the scheduler and sends finished chunks while the next one
+    # runs (with it, a chunk's result waited for the end of the next), and chunks in the
+    # threads of one worker run side by side. A Python model's callback (eltrack._jit.bridge)
+    # takes the GIL for itself.
+    return njit(cache=_disk_cached(loop.advance), nogil=True)(fn)
 
 
 @dataclass(frozen=True)
@@ -163,7 +165,7 @@ class BatchTimings:
     groups : int
         Number of kernel calls (groups of runs that share array shapes).
     threads : int
-        Numba threads used by each call.
+        Threads used by each call.
     """
 
     compile_s: float
@@ -305,6 +307,37 @@ def _resolve_threads(threads: int | None, compiled: bool) -> int:
     return min(int(threads), available)
 
 
+def _run_in_threads(run_slice: Callable[[int, int], None], runs: int, threads: int) -> None:
+    # Guided scheduling: each free thread takes half its share of the runs left, so slices
+    # shrink to one run at the end. Runs stop early at different times and a thread on a
+    # shared machine may get less of its core; fixed equal shares would leave the others idle
+    # at the end, one run per call would pay a call per run on short horizons.
+    lock = threading.Lock()
+    cursor = [0]
+
+    def worker() -> None:
+        while True:
+            with lock:
+                a = cursor[0]
+                if a >= runs:
+                    return
+                b = min(runs, a + max(1, (runs - a) // (2 * threads)))
+                cursor[0] = b
+            try:
+                run_slice(a, b)
+            except BaseException:
+                with lock:
+                    cursor[0] = runs
+                raise
+
+    with ThreadPoolExecutor(max_workers=threads, thread_name_prefix="eltrack-batch") as pool:
+        futures = [pool.submit(worker) for _ in range(threads)]
+    for future in futures:
+        # A compiled user model's exception ends its thread's slice; the caller
+        # (simulate_batch) reruns the group one run at a time.
+        future.result()
+
+
 def run_batch(
     loop: ClosedLoop,
     plant_params: Sequence[np.ndarray] | np.ndarray,
@@ -340,7 +373,9 @@ def run_batch(
         Record every k-th sample of the state and ``aux``; 0 records nothing but the
         accumulators.
     threads : int, optional
-        Numba threads for the call (default: all); 1 runs the serial kernel.
+        Threads for the call (default: ``numba.config.NUMBA_NUM_THREADS``, the cores unless
+        the environment variable of that name says otherwise); each runs slices of the runs
+        through the one compiled kernel, so the result does not depend on the count.
 
     Returns
     -------
@@ -362,8 +397,8 @@ def run_batch(
         raise ValueError("record_every must be 0 (no series) or positive")
     if not np.all(np.isfinite(Y0)):
         raise ValueError("initial state or initial estimates are not finite")
-    threads = _resolve_threads(threads, loop.compiled)
-    kernel = batch_kernel(loop, threads > 1)
+    threads = min(_resolve_threads(threads, loop.compiled), max(runs, 1))
+    kernel = batch_kernel(loop)
     # Without series the driver still writes sample 0 (and the last valid one of a stopped
     # run); a stride beyond the horizon keeps that to two rows.
     stride = record_every if record_every else n_steps + 1
@@ -382,83 +417,62 @@ def run_batch(
     stride64 = np.int64(stride)
 
     compile_s = 0.0
-    # Only the parallel kernel touches the threading layer; the serial one must not start it
-    # (a Dask worker thread runs it next to the worker's own threads).
-    parallel = loop.compiled and threads > 1
-    previous_threads = numba.get_num_threads() if parallel else 1
-    previous_chunk = 0
-    try:
-        if parallel:
-            numba.set_num_threads(threads)
-            # One run at a time to whichever thread is free, not an equal share of the runs
-            # per thread fixed up front: runs stop early at different times, and on a shared
-            # machine one thread may get less of its core, either leaving the others idle at
-            # the end. A run is long (a horizon of steps), so handing out each costs nothing.
-            previous_chunk = numba.set_parallel_chunksize(1)
-        if loop.compiled and not kernel.signatures:
-            start = _time.perf_counter()
-            # The closed loop's driver first, as a single run has it ready (or loads it from
-            # the disk cache), then the kernel around it. Compiled inside the kernel's own
-            # compile instead, the driver took 55-75 s rather than 20-25 s from an empty
-            # cache on Python 3.11 (compile_driver says why).
-            compile_driver(
-                loop,
-                np.zeros(loop.ny),
-                steps,
-                float(dt),
-                stride64,
-                float(t_late),
-                (
-                    np.zeros(P.shape[1]),
-                    np.zeros(R.shape[1]),
-                    np.zeros(C.shape[1]),
-                    np.zeros(loop.scratch_size),
-                    np.zeros(loop.layout.size),
-                ),
-                np.zeros((WORK_ROWS, loop.ny)),
-                np.empty((1, loop.ny)),
-                np.empty((1, loop.layout.size)),
-                new_accumulators(nu, loop.layout.n),
-            )
-            # An empty batch has the argument types of every later call: it compiles
-            # the kernel without running a step.
-            kernel(
-                P[:0],
-                R[:0],
-                C[:0],
-                Y0[:0],
-                steps,
-                float(dt),
-                stride64,
-                float(t_late),
-                rec_y[:0],
-                rec_aux[:0],
-                acc[:0],
-                out_i[:0],
-                out_f[:0],
-            )
-            compile_s = _time.perf_counter() - start
+    if loop.compiled and not kernel.signatures:
         start = _time.perf_counter()
-        kernel(
-            P,
-            R,
-            C,
-            Y0,
+        # The closed loop's driver first, as a single run has it ready (or loads it from
+        # the disk cache), then the kernel around it. Compiled inside the kernel's own
+        # compile instead, the driver took 55-75 s rather than 20-25 s from an empty
+        # cache on Python 3.11 (compile_driver says why).
+        compile_driver(
+            loop,
+            np.zeros(loop.ny),
             steps,
             float(dt),
             stride64,
             float(t_late),
-            rec_y,
-            rec_aux,
-            acc,
-            out_i,
-            out_f,
+            (
+                np.zeros(P.shape[1]),
+                np.zeros(R.shape[1]),
+                np.zeros(C.shape[1]),
+                np.zeros(loop.scratch_size),
+                np.zeros(loop.layout.size),
+            ),
+            np.zeros((WORK_ROWS, loop.ny)),
+            np.empty((1, loop.ny)),
+            np.empty((1, loop.layout.size)),
+            new_accumulators(nu, loop.layout.n),
         )
-        wall_s = _time.perf_counter() - start
-    finally:
-        if parallel:
-            numba.set_parallel_chunksize(previous_chunk)
-            numba.set_num_threads(previous_threads)
+        compile_s = _time.perf_counter() - start
+
+    def run_slice(a: int, b: int) -> None:
+        # Row slices of C-contiguous arrays are C-contiguous: every slice has the argument
+        # types of the first call, and an empty one compiles the kernel without a step.
+        kernel(
+            P[a:b],
+            R[a:b],
+            C[a:b],
+            Y0[a:b],
+            steps,
+            float(dt),
+            stride64,
+            float(t_late),
+            rec_y[a:b],
+            rec_aux[a:b],
+            acc[a:b],
+            out_i[a:b],
+            out_f[a:b],
+        )
+
+    if loop.compiled and not kernel.signatures:
+        start = _time.perf_counter()
+        run_slice(0, 0)
+        compile_s += _time.perf_counter() - start
+    start = _time.perf_counter()
+    if threads <= 1:
+        run_slice(0, runs)
+    else:
+        _run_in_threads(run_slice, runs, threads)
+    wall_s = _time.perf_counter() - start
 
     if np.any(out_i[:, 0] == UNFINISHED):
         raise RuntimeError(
