@@ -5,10 +5,14 @@ from __future__ import annotations
 import importlib
 import sys
 import textwrap
+import threading
+import time
 from pathlib import Path
 
 import pytest
+from numba import njit
 
+from eltrack._jit.compile_lock import _lock_path, compiling, fcntl
 from eltrack._jit.specialize import UNBOUND, _Reach, specialize
 from eltrack.controllers import ranb
 
@@ -89,3 +93,45 @@ def test_every_binding_is_in_the_key(tmp_path: Path) -> None:
     serial = specialize(module.template, {"SIZE": 3, "PARALLEL": False}).__qualname__
     parallel = specialize(module.template, {"SIZE": 3, "PARALLEL": True}).__qualname__
     assert serial != parallel
+
+
+@njit(cache=True)
+def _cached_kernel(x):
+    return x + 1.0
+
+
+@njit
+def _uncached_kernel(x):
+    return x + 1.0
+
+
+def _enter_while_held(kernel) -> list[str]:
+    # The lock is an flock on a file of the kernel's cache folder; two open files conflict
+    # even in one process, so a thread holding it stands in for a compiling process.
+    order: list[str] = []
+    held = threading.Event()
+
+    def first() -> None:
+        with open(_lock_path(_cached_kernel), "a+b") as handle:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+            held.set()
+            time.sleep(0.3)
+            order.append("first done")
+
+    thread = threading.Thread(target=first)
+    thread.start()
+    assert held.wait(5)
+    with compiling(kernel):
+        order.append("second in")
+    thread.join(5)
+    return order
+
+
+@pytest.mark.skipif(fcntl is None, reason="no fcntl: each process compiles for itself")
+def test_one_process_compiles_a_cached_kernel_while_the_others_wait() -> None:
+    assert _enter_while_held(_cached_kernel) == ["first done", "second in"]
+    # No lock where no cache entry is shared, nor once the kernel is compiled here.
+    assert _lock_path(_uncached_kernel) is None
+    assert _enter_while_held(_uncached_kernel) == ["second in", "first done"]
+    assert _cached_kernel(1.0) == 2.0
+    assert _enter_while_held(_cached_kernel) == ["second in", "first done"]

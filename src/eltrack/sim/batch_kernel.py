@@ -41,6 +41,7 @@ import numpy as np
 from numba import njit
 from numba.core.caching import NullCache
 
+from .._jit.compile_lock import compiling
 from .._jit.specialize import UNBOUND, specialize
 from ..status import NONFINITE_PLANT, OK
 from .accumulators import accumulator_size, new_accumulators
@@ -465,7 +466,8 @@ def run_batch(
 
     if loop.compiled and not kernel.signatures:
         start = _time.perf_counter()
-        run_slice(0, 0)
+        with compiling(kernel):
+            run_slice(0, 0)
         compile_s += _time.perf_counter() - start
     start = _time.perf_counter()
     if threads <= 1:

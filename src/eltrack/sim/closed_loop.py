@@ -25,6 +25,7 @@ from numba import njit, types
 
 from .._jit import bridge
 from .._jit.borrow import borrow
+from .._jit.compile_lock import compiling
 from .._jit.specialize import UNBOUND, cacheable, reaches_only, specialize
 from .._jit.stack import stack_array
 from ..controllers.base import Controller
@@ -171,17 +172,20 @@ def compile_driver(
     and unmaps a frame-stack chunk each time that recursion crosses a chunk's end (CPython
     issue 142183; docs/performance.md, "the batch kernel's compile").
     """
-    if loop.compiled and not loop.rhs.signatures:
-        # The types the driver's RK4 stages pass, whatever the caller's arrays are (read-only,
-        # say): the driver hands on borrowed views (eltrack._jit.borrow), writable C-contiguous
-        # float64 arrays of the same dimensions.
-        def view(a: np.ndarray) -> types.Array:
-            return types.Array(types.float64, np.ndim(a), "C")
+    if not loop.compiled:
+        return
+    with compiling(loop.advance):
+        if not loop.rhs.signatures:
+            # The types the driver's RK4 stages pass, whatever the caller's arrays are
+            # (read-only, say): the driver hands on borrowed views (eltrack._jit.borrow),
+            # writable C-contiguous float64 arrays of the same dimensions.
+            def view(a: np.ndarray) -> types.Array:
+                return types.Array(types.float64, np.ndim(a), "C")
 
-        loop.rhs.compile(
-            (types.float64, view(y), view(y), types.Tuple(tuple(view(a) for a in args)))
-        )
-    loop.advance(y, 0, 0, n_steps, dt, record_every, t_late, args, work, rec_y, rec_aux, acc)
+            loop.rhs.compile(
+                (types.float64, view(y), view(y), types.Tuple(tuple(view(a) for a in args)))
+            )
+        loop.advance(y, 0, 0, n_steps, dt, record_every, t_late, args, work, rec_y, rec_aux, acc)
 
 
 # Globals of the driver templates below, bound per composition by ``specialize``.
