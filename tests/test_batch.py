@@ -121,9 +121,11 @@ def test_a_run_that_stops_between_records_and_its_neighbours_match_single_runs(s
 
 
 def test_runs_with_other_shapes_form_their_own_group(components):
-    # A run of the arm2 scenario (n = 2): other state, parameter and network sizes, and the
-    # closed loop its own tests compile.
-    small = load_scenario("arm2", {"simulation.horizon": HORIZON}).build()
+    # The ship under PID: other controller state and parameter sizes, and the closed loop
+    # the baselines' tests compile.
+    small = load_scenario(
+        "paper_usv", {"simulation.horizon": HORIZON, "controller.kind": "pid"}
+    ).build()
     mixed = [components[0], small, components[1]]
     runs, timings = simulate_batch(mixed, DT, HORIZON, threads=1)
     assert timings.groups == 2

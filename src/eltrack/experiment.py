@@ -7,14 +7,17 @@ The layer above the simulator and the result: :func:`simulate` composes
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+import numpy as np
 import xarray as xr
 
 from .controllers.base import Controller
 from .interrupts import Interrupted
 from .plants.base import Plant
+from .reality import FeasibilityWarning, check_reference, digital_options
 from .references import Reference
 from .result import make_dataset
 from .sim.simulate import run
@@ -130,6 +133,7 @@ def run_scenario(
     """
     plant, reference, controller = scenario.build()
     sim = scenario.simulation
+    note = reference_feasibility(plant, reference, controller, sim.horizon)
     try:
         ds = simulate(
             plant,
@@ -143,12 +147,35 @@ def run_scenario(
             compiled=compiled,
         )
     except SimulationInterrupted as stop:
-        _describe(stop.dataset, scenario)
+        _describe(stop.dataset, scenario, note)
         raise
-    return _describe(ds, scenario)
+    return _describe(ds, scenario, note)
 
 
-def _describe(ds: xr.Dataset, scenario: Scenario) -> xr.Dataset:
+def reference_feasibility(
+    plant: Plant, reference: Reference, controller: Controller, horizon: float
+) -> str | None:
+    """For a controller under actuator saturation, whether the reference is feasible.
+
+    Returns the verdict of :func:`eltrack.reality.check_reference` over the horizon, after
+    warning (:class:`~eltrack.reality.FeasibilityWarning`) when it is not; None without
+    saturation or for a plant without the EL view the check needs.
+    """
+    options = digital_options(controller)
+    if options is None or all(v is None for v in options["saturation"]):
+        return None
+    if plant.inertia is None or plant.native is None:
+        return None
+    limits = [np.inf if v is None else v for v in options["saturation"]]
+    check = check_reference(plant, reference, limits, horizon)
+    if not check.feasible:
+        warnings.warn(FeasibilityWarning(check.message()), stacklevel=2)
+    return check.message()
+
+
+def _describe(ds: xr.Dataset, scenario: Scenario, note: str | None = None) -> xr.Dataset:
     ds.attrs["scenario"] = scenario.to_toml()
     ds.attrs["scenario_name"] = scenario.name
+    if note is not None:
+        ds.attrs["feasibility"] = note
     return ds

@@ -32,6 +32,7 @@ from .sim.accumulators import (
     ACC_N_ADAPT,
     ACC_N_ALL,
     ACC_N_LATE,
+    ACC_N_SATURATED,
     ACC_SUM_Z1SQ_LATE,
     accumulator_size,
     monitor_offset,
@@ -69,6 +70,7 @@ METRIC_NAMES = (
     "lambda_d_final",
     "lambda_d_max",
     "adapting_fraction",
+    "saturated_fraction",
     "loop_gain_max",
 )
 """The metrics of every run, from the kernel's accumulators (a batch's and a campaign's too);
@@ -210,7 +212,7 @@ def metrics_from_accumulators(
         return _finite_or_none(x) if n_all > 0 else None
 
     for j, name in enumerate(MONITORS):
-        if name in ("adapting",):
+        if name in ("adapting", "saturated"):
             continue
         key = {"loop_gain": "loop_gain_max"}.get(name)
         if key is not None:
@@ -222,6 +224,8 @@ def metrics_from_accumulators(
     # rather than the 0 the count of its NaN > 0.5 samples would give.
     adapts = np.isfinite(mon_final[MONITORS.index("adapting")])
     out["adapting_fraction"] = float(acc[ACC_N_ADAPT] / n_all) if n_all > 0 and adapts else None
+    # Only a digital controller with actuator limits marks samples saturated: 0 otherwise.
+    out["saturated_fraction"] = float(acc[ACC_N_SATURATED] / n_all) if n_all > 0 else None
     rule = (
         f"[{late_start:g} s, T]"
         if requested_late_start is None or requested_late_start == late_start

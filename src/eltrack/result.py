@@ -24,6 +24,7 @@ import xarray as xr
 from .atomic import atomic_path
 from .controllers.base import MONITORS, Controller
 from .plants.base import Plant
+from .reality import DIGITAL
 from .references import Reference
 from .sim.record import AuxLayout, RawRun, step_location
 from .status import INTERRUPTED, MODEL_RAISED, OK, STATUS_MESSAGES, STOPS_IN_THE_LOOP
@@ -219,11 +220,19 @@ def make_dataset(
         mons[:, MONITORS.index("robust_gain")],
         {"long_name": "bracket of Psi (eq. 16): lambda_tau |tau| + W^T h(Z) + lambda_d"},
     )
+    if DIGITAL in controller.metadata:
+        data["saturated"] = (
+            ("time",),
+            mons[:, MONITORS.index("saturated")],
+            {"long_name": "1 where the command is beyond an actuator's limit", "units": "1"},
+        )
     for name, block in controller.unpack_state(y[:, nx:]).items():
         spec = next(b for b in controller.state_blocks if b.name == name)
         attrs = {"long_name": spec.long_name}
         if spec.units is not None:
             attrs["units"] = spec.units
+        elif spec.dims == ("actuator",):
+            attrs["units"] = plant.actuator_units
         data[name] = (("time", *spec.dims), block, attrs)
     for key, (dims, arr, attrs) in list(data.items()):
         data[key] = (dims, arr, _unit_attrs(attrs))

@@ -73,9 +73,12 @@ MONITORS = (
     "adapting",
     "loop_gain",
     "robust_gain",
+    "saturated",
 )
 """Per-sample quantities a controller reports. ``robust_gain`` is the bracket of Ψ in (16),
-``λ̂_τ |τ| + Ŵᵀh(Z) + λ̂_d``, so that ``σ * robust_gain`` is Δ(σ) of eq. (26)."""
+``λ̂_τ |τ| + Ŵᵀh(Z) + λ̂_d``, so that ``σ * robust_gain`` is Δ(σ) of eq. (26). ``saturated``
+is 1 at a sample whose command is beyond an actuator's limit; the digital closed loop writes
+it (:mod:`eltrack.sim.digital_loop`), a law leaves it alone."""
 
 
 @dataclass(frozen=True)

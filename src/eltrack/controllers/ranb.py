@@ -21,10 +21,12 @@ from .._jit.linalg import dot_at, invert, invert_at, matvec_at, norm2_at
 from .._jit.specialize import UNBOUND, specialize
 from ..nn.rbf import RBFNetwork, padded_nodes, rbf_features
 from ..status import LOOP_GAIN, OK, SINGULAR_C2
-from .base import Controller, StateBlock, gain_matrix, number, positive_number
+from .base import MONITORS, Controller, StateBlock, gain_matrix, number, positive_number
 from .ranb_params import LAW_DEFAULTS, params_layout, state_layout, work_layout
 
 __all__ = ["loop_root", "ranb_controller", "ranb_kernel", "ranb_monitor", "solve_loop"]
+
+N_MONITORS = len(MONITORS)
 
 # Tolerance ε of the smooth projection of Ĉ2 (``c2_bound``): it starts acting at
 # ρ / sqrt(1 + ε) = 0.95 ρ and holds the estimate at ρ.
@@ -134,7 +136,7 @@ def _ranb_template(t, p, v, ref, cs, params, work, tau, cs_dot, out):
     oz1 = 0
     oz2 = n
     om = 2 * n
-    ofault = 2 * n + 8
+    ofault = 2 * n + N_MONITORS
     # Offsets into work (ranb_params.work_layout).
     w_tmp = W_TMP
     w_tmp2 = W_TMP2

@@ -34,7 +34,7 @@ from numba import njit
 
 from .._jit.trig import sincos
 from .base import Plant, StateGroup, load_parameter_data
-from .el_dynamics import el_actuator, el_output
+from .el_dynamics import el_actuator, el_native, el_output
 
 __all__ = ["ArmParameters", "arm2_plant", "load_arm_parameters"]
 
@@ -266,6 +266,8 @@ def arm2_plant(
         rhs=arm2_rhs,
         output=el_output,
         actuator=el_actuator,
+        actuation=el_actuator,
+        native=el_native,
         initial_state=x0,
         state_groups=(
             StateGroup("p", coords, ("rad", "rad"), "joint angles"),

@@ -11,6 +11,8 @@ Kernels (all write into their last argument):
 - ``rhs(t, x, tau, params, xdot)``: the plant's equations of motion under generalized force tau;
 - ``output(x, params, p, v)``: generalized position and velocity (``p' = v``);
 - ``actuator(x, tau, params, u)``: the actuator force that realizes tau (body-frame for a ship);
+- optionally ``actuation(x, u, params, tau)``: the generalized force of actuator force u (the
+  map ``actuator`` inverts), which actuator limits and a held force need (:mod:`eltrack.reality`);
 - optionally the EL view in generalized coordinates, ``inertia(p, params, D)`` (flat n*n),
   ``coriolis(p, v, params, V)`` (flat n*n, damping included) and ``gravity(p, params, G)``,
   used by model-based baselines and by the property tests.
@@ -34,6 +36,7 @@ from .._jit import bridge
 from ..status import NONFINITE_PLANT, STATUS_MESSAGES
 
 __all__ = [
+    "ACTUATOR_LIMITS",
     "NONFINITE_PLANT",
     "NONFINITE_PLANT_MESSAGE",
     "ModelUnavailableError",
@@ -144,6 +147,11 @@ def vector(value: Any, size: int, label: str) -> np.ndarray:
     return arr
 
 
+ACTUATOR_LIMITS = "actuator_limits"
+"""The metadata key of a plant's own actuator saturations (its data file's), in the order of
+its ``actuators``: what ``actuators.saturation = "plant"`` takes."""
+
+
 class ModelUnavailableError(ValueError):
     """The plant has no model of the kind asked for (an Euler-Lagrange view, a nominal
     model): a model-based controller does not apply to it. Not bad input: ``compare`` makes
@@ -194,6 +202,12 @@ class Plant:
         The designer's nominal guess of ``C2 = D0^-1``; the default ``Ĉ2(0)`` (notes §5).
     inertia, coriolis, gravity : numba dispatchers or None
         The EL view in generalized coordinates (see module docstring).
+    actuation : numba dispatcher or None
+        ``actuation(x, u, params, tau)``: the generalized force of actuator force ``u``; None
+        for a plant that does not give it (then no actuator option applies to it).
+    native : numba dispatcher or None
+        ``native(p, v, params, x)``: the native state of generalized ``(p, v)`` (``output``
+        inverted), for checks along a reference (:func:`eltrack.reality.required_force`).
     disturbance : numba dispatcher or None
         ``disturbance(t, params, d)``: a user's own ``d(t)`` of eq. (1) (the parametric part
         is not in it), evaluated only to explain a stop (:meth:`explain_nonfinite`).
@@ -221,6 +235,8 @@ class Plant:
     coriolis: Any = None
     gravity: Any = None
     disturbance: Any = None
+    actuation: Any = None
+    native: Any = None
     nominal: Plant | None = None
     metadata: dict = field(default_factory=dict)
 
@@ -278,6 +294,14 @@ class Plant:
         v = np.empty(self.n)
         self.output(vector(x, self.state_size, "x"), self.params, p, v)
         return p, v
+
+    def native_state(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The native state whose generalized coordinates are ``(p, v)``."""
+        if self.native is None:
+            raise ModelUnavailableError(f"plant {self.name!r} gives no native state of (p, v)")
+        x = np.empty(self.state_size)
+        self.native(vector(p, self.n, "p"), vector(v, self.n, "v"), self.params, x)
+        return x
 
     def explain_nonfinite(self, t: float, x: np.ndarray) -> str | None:
         """Which of the plant's functions gives a value that is not finite at ``(t, x)``.

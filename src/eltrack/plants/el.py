@@ -57,7 +57,7 @@ from .._jit import bridge
 from .base import Plant, StateGroup, check_factors
 from .el_checks import check_el_terms, coordinate_vector, first_line
 from .el_compiled import compiled_kernels, function_form, is_compiled
-from .el_dynamics import el_acceleration, el_actuator, el_output
+from .el_dynamics import el_acceleration, el_actuator, el_native, el_output
 from .el_python import PYTHON_MODEL_KERNELS, FunctionModel, PythonModel
 
 __all__ = [
@@ -132,6 +132,9 @@ def _assemble(
         rhs=rhs,
         output=el_output,
         actuator=el_actuator,
+        # The joints apply the force itself: the identity is its own inverse.
+        actuation=el_actuator,
+        native=el_native,
         initial_state=np.concatenate([p0, v0]),
         state_groups=(
             StateGroup("p", coords, units, "generalized position"),

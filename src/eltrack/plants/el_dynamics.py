@@ -22,6 +22,7 @@ __all__ = [
     "N_FACTORS",
     "el_acceleration",
     "el_actuator",
+    "el_native",
     "el_output",
 ]
 
@@ -99,6 +100,15 @@ def el_output(x, params, p, v):
     for i in range(n):
         p[i] = x[i]
         v[i] = x[n + i]
+
+
+@njit(cache=True)
+def el_native(p, v, params, x):
+    """The native state of generalized ``(p, v)``: ``[p; v]`` (``el_output`` inverted)."""
+    n = p.shape[0]
+    for i in range(n):
+        x[i] = p[i]
+        x[n + i] = v[i]
 
 
 @njit(cache=True, inline="always")

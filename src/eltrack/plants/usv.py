@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from .._jit.trig import sincos
-from .base import Plant, StateGroup, check_factors, load_parameter_data
+from .base import ACTUATOR_LIMITS, Plant, StateGroup, check_factors, load_parameter_data
 
 __all__ = [
     "ShipCoefficients",
@@ -68,6 +68,7 @@ class ShipCoefficients:
     N_vdot: float
     N_rdot: float
     damping: dict[str, float]
+    actuator_limits: tuple[float, float, float] | None = None
 
     def mass_matrix(self) -> np.ndarray:
         """Nominal inertia ``M0`` including added mass (notes §1)."""
@@ -81,6 +82,21 @@ class ShipCoefficients:
     def damping_vector(self) -> np.ndarray:
         """The 15 damping coefficients with the sign that makes ``D(nu)`` positive."""
         return -np.array([self.damping[k] for k in _DAMPING_KEYS], dtype=np.float64)
+
+
+def _limits(table: dict | None) -> tuple[float, float, float] | None:
+    if table is None:
+        return None
+    values = tuple(float(v) for v in table["saturation"])
+    if len(values) != 3 or not all(v > 0 for v in values):
+        raise ValueError(f"actuator_limits.saturation: needs 3 positive values, got {values}")
+    return values  # type: ignore[return-value]
+
+
+def _limits_metadata(coeffs: ShipCoefficients) -> dict:
+    # Read by `actuators.saturation = "plant"` (eltrack.scenario.reality).
+    limits = coeffs.actuator_limits
+    return {} if limits is None else {ACTUATOR_LIMITS: list(limits)}
 
 
 def load_ship_coefficients(source: str | Path = "cybership2") -> ShipCoefficients:
@@ -108,6 +124,7 @@ def load_ship_coefficients(source: str | Path = "cybership2") -> ShipCoefficient
             N_vdot=float(am["N_vdot"]),
             N_rdot=float(am["N_rdot"]),
             damping={k: float(dm[k]) for k in _DAMPING_KEYS},
+            actuator_limits=_limits(data.get("actuator_limits")),
         )
     except KeyError as exc:
         raise ValueError(f"ship parameter set {source!s}: missing {exc.args[0]}") from None
@@ -270,6 +287,27 @@ def usv_actuator(x, tau, params, u):
     u[2] = tau[2]
 
 
+@njit(cache=True, inline="always")
+def usv_actuation(x, u, params, tau):
+    """Earth-frame generalized force of body-frame force ``u``: ``tau_e = J(psi) tau_b``."""
+    s, c = sincos(x[2])
+    tau[0] = c * u[0] - s * u[1]
+    tau[1] = s * u[0] + c * u[1]
+    tau[2] = u[2]
+
+
+@njit(cache=True)
+def usv_native(p, v, params, x):
+    """The native state of generalized ``(p, v)``: ``[eta; nu]``, ``nu = J(psi)^T v``."""
+    s, c = sincos(p[2])
+    x[0] = p[0]
+    x[1] = p[1]
+    x[2] = p[2]
+    x[3] = c * v[0] + s * v[1]
+    x[4] = -s * v[0] + c * v[1]
+    x[5] = v[2]
+
+
 @njit(cache=True)
 def _rotation(psi):
     """``J(psi)`` of eq. (29), flat row-major, as a tuple (no allocation in the hot loop)."""
@@ -387,6 +425,8 @@ def usv_plant(
         rhs=usv_rhs,
         output=usv_output,
         actuator=usv_actuator,
+        actuation=usv_actuation,
+        native=usv_native,
         initial_state=x0,
         state_groups=(
             StateGroup("eta", ("x", "y", "psi"), ("m", "m", "rad"), "earth-frame pose"),
@@ -404,7 +444,11 @@ def usv_plant(
     )
     nominal = Plant(
         params=_pack(coeffs, 1.0, 1.0, 1.0, np.zeros(12)),
-        metadata={"parameters": coeffs.name, "factors": [1.0, 1.0, 1.0]},
+        metadata={
+            "parameters": coeffs.name,
+            "factors": [1.0, 1.0, 1.0],
+            **_limits_metadata(coeffs),
+        },
         **common,
     )
     return Plant(
@@ -413,6 +457,7 @@ def usv_plant(
         metadata={
             "parameters": coeffs.name,
             "factors": [mass_factor, coriolis_factor, damping_factor],
+            **_limits_metadata(coeffs),
         },
         **common,
     )

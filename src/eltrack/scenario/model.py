@@ -35,11 +35,13 @@ from ..controllers.registry import (
     controller_kinds,
 )
 from ..plants.base import Plant
+from ..reality import check_step
 from ..references import Reference
 from ..sim.record import record_bytes
 from ..sim.simulate import MAX_RECORD_BYTES, steps_for
 from .errors import ScenarioError, format_error, in_section
 from .overrides import apply_overrides, restore_kinds
+from .reality import ActuatorsConfig, DigitalConfig, SensorsConfig, realize
 from .sections import (
     PLANT_KINDS,
     REFERENCE_KINDS,
@@ -136,6 +138,9 @@ class Scenario(ConfigSection):
     reference: ReferenceConfig = CircleReferenceConfig()
     controller: ControllerTable = RanbControllerConfig()
     simulation: SimulationConfig = SimulationConfig()
+    digital: DigitalConfig = DigitalConfig()
+    actuators: ActuatorsConfig = ActuatorsConfig()
+    sensors: SensorsConfig = SensorsConfig()
     # A factory: a baseline kind registered after this module was imported has its table.
     baselines: BaselinesConfig = Field(default_factory=BaselinesConfig)
 
@@ -151,6 +156,9 @@ class Scenario(ConfigSection):
         """The scenario as TOML text, every value explicit but the baselines' gains it did not
         state (it reloads to an equal scenario, which ``eltrack compare`` treats alike)."""
         data = self.model_dump(mode="python")
+        for section in ("digital", "actuators"):
+            # TOML has no null: an option left at None (off) is left out.
+            data[section] = {k: v for k, v in data[section].items() if v is not None}
         # A baseline gain left unstated is set by the rule of docs/baselines.md from this
         # scenario's own K1 and K2 (and the plant, for the switching gain); written out, the
         # defaults (the ship's gains) would become stated ones and replace the rule's.
@@ -173,6 +181,11 @@ class Scenario(ConfigSection):
             raise ScenarioError(
                 f"reference: has {reference.n} coordinates, the plant has {plant.n}"
             )
+        try:
+            controller = realize(controller, plant, self.digital, self.actuators, self.sensors)
+            check_step(controller, self.simulation.dt)
+        except ValueError as exc:
+            raise ScenarioError(str(exc)) from None
         try:
             # The simulator's own rule (dt and horizon are positive by their fields).
             steps = steps_for(self.simulation.horizon, self.simulation.dt)

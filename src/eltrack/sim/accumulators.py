@@ -13,6 +13,7 @@ from ..controllers.base import MONITORS
 
 __all__ = [
     "ACC_HEADER",
+    "ACC_N_SATURATED",
     "accumulate",
     "accumulator_size",
     "monitor_offset",
@@ -35,8 +36,11 @@ N_MONITORS = len(MONITORS)
     ACC_N_ALL,
     ACC_N_ADAPT,
     ACC_HAS_PREV,
-) = range(7)
-ACC_HEADER = 7
+    ACC_N_SATURATED,
+) = range(8)
+ACC_HEADER = 8
+_ADAPTING = MONITORS.index("adapting")
+_SATURATED = MONITORS.index("saturated")
 
 
 @njit(cache=True)
@@ -86,8 +90,10 @@ def accumulate(acc, t, aux, n, nu, o_u, o_z1, o_mon, t_late):
     acc[ACC_N_ALL] += 1.0
     if z1n > acc[ACC_MAX_Z1_ALL]:
         acc[ACC_MAX_Z1_ALL] = z1n
-    if aux[o_mon + 5] > 0.5:
+    if aux[o_mon + _ADAPTING] > 0.5:
         acc[ACC_N_ADAPT] += 1.0
+    if aux[o_mon + _SATURATED] > 0.5:
+        acc[ACC_N_SATURATED] += 1.0
     base = ACC_HEADER
     if late:
         acc[ACC_SUM_Z1SQ_LATE] += z1sq

@@ -17,6 +17,7 @@ import numpy as np
 from .._jit import bridge
 from ..controllers.base import Controller
 from ..plants.base import Plant
+from ..reality.digital import check_step
 from ..references import Reference
 from ..status import NONFINITE_PLANT
 from .batch_kernel import BatchRun, BatchTimings, run_batch
@@ -123,6 +124,7 @@ def simulate_batch(
                 f"runs[{i}]: expected a (plant, reference, controller) triple, got {entry!r}"
             )
         plant, reference, controller = entry
+        check_step(controller, dt)
         loop = build_closed_loop(plant, reference, controller, compiled)
         loops.append(loop)
         groups.setdefault(_structure_key(loop, plant, reference, controller), []).append(i)

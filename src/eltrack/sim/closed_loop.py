@@ -30,9 +30,11 @@ from .._jit.specialize import UNBOUND, cacheable, reaches_only, specialize
 from .._jit.stack import stack_array
 from ..controllers.base import Controller
 from ..plants.base import Plant
+from ..reality.digital import law_of
 from ..references import Reference
 from ..status import NONFINITE_CONTROL, NONFINITE_PLANT, NONFINITE_STATE, OK
 from .accumulators import accumulate
+from .digital_loop import build_digital_driver
 from .record import AuxLayout
 from .rk4 import make_rk4_step, rk4_step_template
 
@@ -136,6 +138,9 @@ def build_closed_loop(
         controller.kernel,
         controller.monitor,
     )
+    digital = law_of(controller, plant.actuator_size)
+    if digital is not None:
+        kernels = (*kernels, plant.actuation)
     if compiled is None:
         compiled = all(_is_compiled(k) for k in kernels)
     return _build(
@@ -146,6 +151,7 @@ def build_closed_loop(
         controller.state_size,
         controller.work_size,
         bool(compiled),
+        None if digital is None else digital[0],
     )
 
 
@@ -388,9 +394,32 @@ _KERNEL_NAMES = (
 _RHS_KERNELS = ("plant_rhs", "plant_output", "reference_kernel", "controller_kernel")
 
 
+def _build_digital(kernels, layout, reality, nx, nc, work_size, compiled):
+    names = (*_KERNEL_NAMES, "plant_actuation")
+    if not compiled:
+        kernels = tuple(_python_version(k) for k in kernels)
+    space = dict(zip(names, kernels, strict=True))
+    rhs_fn, step_fn, advance_fn, scratch_size, stage = build_digital_driver(
+        space, layout, reality, nx, nc, work_size, record if compiled else record.py_func, compiled
+    )
+    return ClosedLoop(
+        rhs=rhs_fn,
+        step=step_fn,
+        advance=advance_fn,
+        layout=layout,
+        nx=nx,
+        nc=nc,
+        scratch_size=scratch_size,
+        stage=stage,
+        compiled=compiled,
+    )
+
+
 @lru_cache(maxsize=64)
-def _build(kernels, n, nu, nx, nc, work_size, compiled):
+def _build(kernels, n, nu, nx, nc, work_size, compiled, reality=None):
     layout = AuxLayout(n, nu)
+    if reality is not None:
+        return _build_digital(kernels, layout, reality, nx, nc, work_size, compiled)
     # The controller's work, then the time and plant state of a stage whose plant rate was
     # not finite (written only then).
     stage = max(work_size, 1)

@@ -16,6 +16,7 @@ from .._jit import bridge
 from ..controllers.base import Controller
 from ..interrupts import stop_requests
 from ..plants.base import Plant
+from ..reality.digital import check_step
 from ..references import Reference
 from ..status import INTERRUPTED, MODEL_RAISED, NONFINITE_PLANT, NONFINITE_STATE, OK
 from .accumulators import new_accumulators
@@ -236,6 +237,7 @@ def run(
         The recorded samples; ``interrupted`` is set when a Ctrl-C stopped the steps.
     """
     n_steps = steps_for(horizon, dt)
+    check_step(controller, dt)
     loop = build_closed_loop(plant, reference, controller, compiled)
     return run_loop(
         loop, plant, reference, controller, dt, n_steps, record_every, late_start, progress

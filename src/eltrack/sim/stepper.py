@@ -5,9 +5,11 @@ advance the adaptive estimates itself. :class:`ControllerStepper` does that with
 compiled law as the simulator: at each call it evaluates the reference and the law (16) at
 the measured state, returns the generalized force, and advances the estimates (17)-(21) by
 one explicit Euler step of length dt with the measurement held, the usual discretization of
-an adaptive law running at the sample rate. (The simulator instead integrates the estimates
-with the plant by RK4; with the paper's small adaptation gains the two agree closely, see
-``tests/test_realtime.py``.)
+an adaptive law running at the sample rate. The law step is the digital closed loop's
+(:mod:`eltrack.sim.law_step`, :mod:`eltrack.sim.digital_loop`), so a simulated digital
+controller computes what this one does. (The continuous simulation instead integrates the
+estimates with the plant by RK4; with the paper's small adaptation gains the two agree
+closely, see ``tests/test_realtime.py``.)
 """
 
 from __future__ import annotations
@@ -25,12 +27,13 @@ from ..controllers.base import Controller, number, positive_number
 from ..plants.base import vector
 from ..references import Reference
 from ..status import MODEL_RAISED, NONFINITE_CONTROL, NONFINITE_STATE, OK, STATUS_MESSAGES
+from .law_step import law_step_template
 
 __all__ = ["ControllerStepper", "ControllerStoppedError"]
 
 # Globals of the template, bound by ``specialize``.
-N = NC = UNBOUND
-reference_kernel = controller_kernel = controller_monitor = borrow_fn = UNBOUND
+NC = UNBOUND
+law_step = borrow_fn = UNBOUND
 
 
 def _step_template(t, dt, p, v, R, C, state, work, rates, ref, tau, out):
@@ -41,14 +44,9 @@ def _step_template(t, dt, p, v, R, C, state, work, rates, ref, tau, out):
     ref = borrow_fn(ref)
     tau = borrow_fn(tau)
     out = borrow_fn(out)
-    reference_kernel(t, R, ref)
-    status = controller_kernel(t, p, v, ref, state, C, work, tau, rates, out)
+    status = law_step(t, p, v, R, C, state, work, rates, ref, tau, out)
     if status != 0:
         return status
-    controller_monitor(state, C, out)
-    for i in range(N):
-        if not np.isfinite(tau[i]):
-            return NONFINITE_CONTROL
     # The estimates advance only if every one stays finite: a step that would leave one
     # infinite stops here, as the simulator's does, with the estimates as they were.
     for i in range(NC):
@@ -65,12 +63,16 @@ def _step_template(t, dt, p, v, R, C, state, work, rates, ref, tau, out):
 def _compiled_step(
     reference_kernel: Any, controller_kernel: Any, controller_monitor: Any, n: int, nc: int
 ) -> Any:
-    space = {
+    law_space = {
         "reference_kernel": reference_kernel,
         "controller_kernel": controller_kernel,
         "controller_monitor": controller_monitor,
-        "borrow_fn": borrow,
         "N": n,
+        "NC": nc,
+    }
+    space = {
+        "law_step": njit(inline="always")(specialize(law_step_template, law_space)),
+        "borrow_fn": borrow,
         "NC": nc,
     }
     kernels = (reference_kernel, controller_kernel, controller_monitor)
