@@ -10,7 +10,8 @@ work (notes §2).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,8 @@ from numba import njit
 
 from .._jit.trig import sincos
 from .base import Plant, StateGroup, check_factors, load_parameter_data
+from .current import OceanCurrent, current_block, current_velocity
+from .waves import Hull, Waves, wave_block, wave_load
 
 __all__ = [
     "ShipCoefficients",
@@ -34,6 +37,9 @@ _MC = 18  # m11, m22, m23 as used by C(nu), scaled by the Coriolis factor
 _DL = 21  # 15 damping coefficients, sign-flipped so that D(nu) is positive, scaled
 _DIST = 36  # offset(3), sin amplitude(3), cos amplitude(3), frequency(3)
 _SIZE = 48
+# With a current or waves (usv_environment_rhs), the vector goes on: at _SIZE the offset of
+# the waves' block (plants/waves.py), from _CURRENT the current's block (plants/current.py).
+_CURRENT = _SIZE + 1
 
 _DAMPING_KEYS = (
     "X_u",
@@ -68,6 +74,7 @@ class ShipCoefficients:
     N_vdot: float
     N_rdot: float
     damping: dict[str, float]
+    hull: Hull | None = None
 
     def mass_matrix(self) -> np.ndarray:
         """Nominal inertia ``M0`` including added mass (notes §1)."""
@@ -108,6 +115,7 @@ def load_ship_coefficients(source: str | Path = "cybership2") -> ShipCoefficient
             N_vdot=float(am["N_vdot"]),
             N_rdot=float(am["N_rdot"]),
             damping={k: float(dm[k]) for k in _DAMPING_KEYS},
+            hull=_hull(data.get("hull"), float(rb["m"])),
         )
     except KeyError as exc:
         raise ValueError(f"ship parameter set {source!s}: missing {exc.args[0]}") from None
@@ -115,6 +123,24 @@ def load_ship_coefficients(source: str | Path = "cybership2") -> ShipCoefficient
         raise ValueError(
             f"ship parameter set {source!s}: a coefficient is not a number ({exc})"
         ) from None
+
+
+def _hull(table: dict | None, mass: float) -> Hull | None:
+    """The ``[hull]`` table as a box (plants/waves.py); the draft, unless given, is the box's
+    that displaces the ship's mass (block coefficient 1)."""
+    if table is None:
+        return None
+    for key in ("length", "beam"):
+        if key not in table:
+            raise KeyError("hull." + key)
+    length, beam = float(table["length"]), float(table["beam"])
+    density = float(table.get("density", 1000.0))
+    draft = float(table.get("draft", mass / (density * length * beam)))
+    for key, value in (("length", length), ("beam", beam), ("draft", draft),
+                       ("density", density)):  # fmt: skip
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"hull.{key} must be a positive number, got {value}")
+    return Hull(length, beam, draft, density)
 
 
 def nominal_matrices(coeffs: ShipCoefficients, nu: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -244,6 +270,38 @@ def usv_rhs(t, x, tau, params, xdot):
     xdot[5] = mi[6] * f0 + mi[7] * f1 + mi[8] * f2
 
 
+@njit(cache=True, inline="always")
+def usv_environment_rhs(t, x, tau, params, xdot):
+    """Eq. (E2) with ``tau_b = J(psi)^T tau``: the ship in a current and waves.
+
+    ``nu`` (the state) is the velocity over ground; ``C`` and ``D`` act on the velocity
+    through the water ``nu_r = nu - nu_c`` and ``nu' = nu_r' + nu_c'`` (eq. E3).
+    """
+    s, c = sincos(x[2])
+    u = x[3]
+    v = x[4]
+    r = x[5]
+    xdot[0] = c * u - s * v
+    xdot[1] = s * u + c * v
+    xdot[2] = r
+    vcx, vcy, acx, acy = current_velocity(t, params, _CURRENT)
+    # nu_c = J(psi)^T v_c and its rate -S(r) nu_c + J(psi)^T v_c' (eq. E3).
+    uc = c * vcx + s * vcy
+    vc = -s * vcx + c * vcy
+    ducdt = r * vc + c * acx + s * acy
+    dvcdt = -r * uc - s * acx + c * acy
+    d0, d1, d2 = _disturbance(t, params)
+    w0, w1, w2 = wave_load(t, x[0], x[1], x[2], params, int(params[_SIZE]))
+    n0, n1, n2 = _coriolis_damping_force(u - uc, v - vc, r, params)
+    f0 = c * tau[0] + s * tau[1] + d0 + w0 - n0
+    f1 = -s * tau[0] + c * tau[1] + d1 + w1 - n1
+    f2 = tau[2] + d2 + w2 - n2
+    mi = params[_MINV : _MINV + 9]
+    xdot[3] = mi[0] * f0 + mi[1] * f1 + mi[2] * f2 + ducdt
+    xdot[4] = mi[3] * f0 + mi[4] * f1 + mi[5] * f2 + dvcdt
+    xdot[5] = mi[6] * f0 + mi[7] * f1 + mi[8] * f2
+
+
 def body_disturbance(plant: Plant, t: float) -> np.ndarray:
     """The body-frame disturbance ``d(t)`` of a ship plant."""
     return np.array(_disturbance(float(t), plant.params))
@@ -337,6 +395,8 @@ def usv_plant(
     disturbance_frequency: tuple[float, float, float] = (1.0, 1.0, 1.0),
     initial_eta: tuple[float, float, float] = (5.0, 0.0, np.pi / 2),
     initial_nu: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    current: OceanCurrent | None = None,
+    waves: Waves | None = None,
 ) -> Plant:
     """CyberShip II as the true plant of the paper's experiment (defaults: notes §1, §5).
 
@@ -351,7 +411,14 @@ def usv_plant(
         Body-frame disturbance ``d_i = o_i + a_i sin(w_i t) + b_i cos(w_i t)``; the defaults are
         the paper's ``[0.5 sin t, -0.1 cos t, 0.1]``.
     initial_eta, initial_nu : tuple
-        Initial pose and body-frame velocity.
+        Initial pose and body-frame velocity (over ground).
+    current : OceanCurrent or None
+        An ocean current (plants/current.py); its velocity enters through ``nu_r``.
+    waves : Waves or None
+        A JONSWAP sea state (plants/waves.py); its loads need the parameter set's ``[hull]``.
+
+    Without a current and waves the plant runs eq. (29) (``usv_rhs``); with either, eq. (E2)
+    (``usv_environment_rhs``). The nominal plant has neither.
     """
     coeffs = load_ship_coefficients(parameters)
     M0 = coeffs.mass_matrix()
@@ -407,12 +474,23 @@ def usv_plant(
         metadata={"parameters": coeffs.name, "factors": [1.0, 1.0, 1.0]},
         **common,
     )
-    return Plant(
-        params=_pack(coeffs, mass_factor, coriolis_factor, damping_factor, dist),
-        nominal=nominal,
-        metadata={
-            "parameters": coeffs.name,
-            "factors": [mass_factor, coriolis_factor, damping_factor],
-        },
-        **common,
-    )
+    params = _pack(coeffs, mass_factor, coriolis_factor, damping_factor, dist)
+    metadata: dict = {
+        "parameters": coeffs.name,
+        "factors": [mass_factor, coriolis_factor, damping_factor],
+    }
+    if current is not None or waves is not None:
+        if waves is not None and waves.hs > 0.0 and coeffs.hull is None:
+            raise ValueError(
+                f"waves: the ship parameter set {coeffs.name!r} has no [hull] table "
+                "(hull.length and hull.beam, m), which the wave loads need"
+            )
+        block = current_block(current)
+        params = np.concatenate(
+            [params, [_CURRENT + block.size], block, wave_block(waves, coeffs.hull)]
+        )
+        common["rhs"] = usv_environment_rhs
+        for key, value in (("current", current), ("waves", waves)):
+            if value is not None:
+                metadata[key] = asdict(value)
+    return Plant(params=params, nominal=nominal, metadata=metadata, **common)

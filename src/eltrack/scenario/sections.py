@@ -9,15 +9,17 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal, get_args
 
-from pydantic import Field, field_validator
+from pydantic import Field, SerializerFunctionWrapHandler, field_validator, model_serializer
 
 from ..controllers.registry import ConfigSection as _Section
 from ..plants.arm2 import arm2_plant
 from ..plants.base import Plant
+from ..plants.current import OceanCurrent
 from ..plants.el import el_plant
 from ..plants.urdf import urdf_plant
 from ..plants.user import call_factory, load_user_module, user_function
 from ..plants.usv import usv_plant
+from ..plants.waves import Waves
 from ..references import (
     Reference,
     circle_reference,
@@ -31,6 +33,7 @@ __all__ = [
     "REFERENCE_KINDS",
     "Arm2PlantConfig",
     "CircleReferenceConfig",
+    "CurrentConfig",
     "Disturbance",
     "FigureEightReferenceConfig",
     "JointDisturbance",
@@ -40,6 +43,7 @@ __all__ = [
     "SinusoidReferenceConfig",
     "UrdfPlantConfig",
     "UsvPlantConfig",
+    "WavesConfig",
 ]
 
 # --- plants -------------------------------------------------------------------------------
@@ -54,8 +58,53 @@ class Disturbance(_Section):
     frequency: list[float] = [1.0, 1.0, 1.0]
 
 
+class CurrentConfig(_Section):
+    """``[plant.current]``: an ocean current (plants/current.py; docs/equations.md E1-E4).
+
+    ``speed`` (m/s) and ``direction`` (rad, the earth-frame direction it flows towards) are the
+    means; ``time_constant`` (s) > 0 with ``speed_std`` (m/s) or ``direction_std`` (rad) makes
+    them first-order Gauss-Markov processes drawn from ``seed`` on a grid of ``horizon`` s.
+    """
+
+    speed: float = Field(0.0, ge=0)
+    direction: float = 0.0
+    time_constant: float = Field(0.0, ge=0)
+    speed_std: float = Field(0.0, ge=0)
+    direction_std: float = Field(0.0, ge=0)
+    seed: int = Field(0, ge=0)
+    horizon: float = Field(1000.0, gt=0)
+
+    def build(self) -> OceanCurrent:
+        """The current this table describes."""
+        return OceanCurrent(**self.model_dump())
+
+
+class WavesConfig(_Section):
+    """``[plant.waves]``: a long-crested JONSWAP sea state at model scale (plants/waves.py;
+    docs/equations.md E5-E10).
+
+    ``hs`` significant height (m), ``tp`` peak period (s), ``heading`` (rad, the earth-frame
+    direction the waves travel towards), ``gamma`` the peak enhancement, ``components`` the
+    number of harmonics, ``seed`` their phases and frequencies, ``drift`` the second-order
+    slowly varying drift force on or off.
+    """
+
+    hs: float = Field(0.0, ge=0)
+    tp: float = Field(1.0, gt=0)
+    heading: float = 0.0
+    gamma: float = Field(3.3, ge=1, le=7)
+    components: int = Field(100, ge=1, le=10000)
+    seed: int = Field(0, ge=0)
+    drift: bool = True
+
+    def build(self) -> Waves:
+        """The sea state this table describes."""
+        return Waves(**self.model_dump())
+
+
 class UsvPlantConfig(_Section):
-    """CyberShip II with uncertainty factors (notes §1) and a body-frame disturbance."""
+    """CyberShip II with uncertainty factors (notes §1), a body-frame disturbance and,
+    optionally, an ocean current and waves (absent tables: none, the paper's plant)."""
 
     kind: Literal["usv"] = "usv"
     PATH_KEYS = ("parameters",)
@@ -66,6 +115,8 @@ class UsvPlantConfig(_Section):
     initial_position: list[float] = [5.0, 0.0, math.pi / 2]
     initial_velocity: list[float] = [0.0, 0.0, 0.0]
     disturbance: Disturbance = Disturbance()
+    current: CurrentConfig | None = None
+    waves: WavesConfig | None = None
 
     @field_validator("initial_position", "initial_velocity")
     @classmethod
@@ -73,6 +124,16 @@ class UsvPlantConfig(_Section):
         if len(v) != 3:
             raise ValueError("needs 3 entries (x, y, psi) or (u, v, r)")
         return v
+
+    @model_serializer(mode="wrap")
+    def _without_absent(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        # An absent current or sea state is left out (TOML has no null): a dumped scenario
+        # reloads to the same plant.
+        data = handler(self)
+        for key in ("current", "waves"):
+            if key in data and data[key] is None:
+                del data[key]
+        return data
 
     def build(self) -> Plant:
         """The plant this section describes."""
@@ -91,6 +152,8 @@ class UsvPlantConfig(_Section):
             disturbance_frequency=tuple(d.frequency),
             initial_eta=tuple(self.initial_position),
             initial_nu=tuple(self.initial_velocity),
+            current=self.current.build() if self.current is not None else None,
+            waves=self.waves.build() if self.waves is not None else None,
         )
 
 
