@@ -20,14 +20,17 @@ from numba import njit
 from .._jit.trig import sincos
 from .base import Plant, StateGroup, check_factors, load_parameter_data
 from .current import OceanCurrent, current_block, current_velocity
-from .waves import Hull, Waves, wave_block, wave_load
+from .waves import Hull, Waves, wave_block, wave_elevation, wave_load
 
 __all__ = [
     "ShipCoefficients",
     "load_ship_coefficients",
     "body_disturbance",
+    "current_at",
     "nominal_matrices",
     "usv_plant",
+    "wave_elevation_at",
+    "wave_load_at",
 ]
 
 # Offsets into the parameter vector (see ``_pack``).
@@ -305,6 +308,30 @@ def usv_environment_rhs(t, x, tau, params, xdot):
 def body_disturbance(plant: Plant, t: float) -> np.ndarray:
     """The body-frame disturbance ``d(t)`` of a ship plant."""
     return np.array(_disturbance(float(t), plant.params))
+
+
+def _environment_offset(plant: Plant) -> int:
+    if plant.rhs is not usv_environment_rhs:
+        raise ValueError(f"the {plant.name} plant has no current or waves")
+    return int(plant.params[_SIZE])
+
+
+def current_at(plant: Plant, t: float) -> np.ndarray:
+    """The earth-frame current velocity ``v_c(t) = (v_x, v_y)`` of a ship plant (eq. E1)."""
+    _environment_offset(plant)
+    return np.array(current_velocity(float(t), plant.params, _CURRENT)[:2])
+
+
+def wave_load_at(plant: Plant, t: float, x: np.ndarray) -> np.ndarray:
+    """The body-frame wave load ``(X, Y, N)`` on a ship plant at native state ``x`` (E7)."""
+    o = _environment_offset(plant)
+    return np.array(wave_load(float(t), x[0], x[1], x[2], plant.params, o))
+
+
+def wave_elevation_at(plant: Plant, t: float, point: tuple[float, float]) -> float:
+    """The wave elevation ``zeta(t)`` at an earth-frame point (eq. E6)."""
+    o = _environment_offset(plant)
+    return float(wave_elevation(float(t), float(point[0]), float(point[1]), plant.params, o))
 
 
 @njit(cache=True, inline="always")

@@ -4,9 +4,10 @@ Long-crested waves of significant height ``H_s``, peak period ``T_p`` and headin
 (the direction they travel towards, earth frame, like ``psi``), realised as a sum of ``N``
 harmonic components in deep water (eq. E6): component ``i`` has frequency ``w_i`` (one per
 equal band of ``[0.5, 4] w_p``, placed at a seeded random point of its band so the sum does
-not repeat), wave number ``k_i = w_i^2 / g``, amplitude ``a_i = sqrt(2 S(w_i) dw)`` and a
-seeded random phase. The phase of a component at the ship is taken at its earth-frame
-position, so a moving ship meets the waves at its encounter frequency.
+not repeat), wave number ``k_i = w_i^2 / g``, amplitude ``a_i`` with ``a_i^2 / 2`` the
+spectrum's integral over the band, and a seeded random phase. The phase of a component at
+the ship is taken at its earth-frame position, so a moving ship meets the waves at its
+encounter frequency.
 
 Loads, in the body frame (a box hull of the ship's length, beam and displacement):
 
@@ -118,9 +119,15 @@ class Waves:
         width = (hi - lo) / n
         rng = np.random.default_rng(self.seed)
         phase = rng.uniform(0.0, 2.0 * np.pi, n)
-        omega = lo + width * (np.arange(n) + rng.uniform(0.0, 1.0, n))
-        amplitude = np.sqrt(2.0 * self.spectrum(omega) * width)
-        return omega, amplitude, phase
+        edges = lo + width * np.arange(n + 1)
+        omega = edges[:-1] + width * rng.uniform(0.0, 1.0, n)
+        # Each amplitude carries its band's energy (composite Simpson, 8 panels a band), not
+        # S(w_i) dw: the realisation's variance is then the band's integral of S whatever
+        # the random placement of w_i in its band (eq. E6).
+        nodes = edges[:-1, None] + (width / 8.0) * np.arange(9)[None, :]
+        simpson = np.array([1, 4, 2, 4, 2, 4, 2, 4, 1]) * (width / 24.0)
+        energy = self.spectrum(nodes) @ simpson
+        return omega, np.sqrt(2.0 * energy), phase
 
 
 def jonswap(omega: np.ndarray, hs: float, tp: float, gamma: float = 3.3) -> np.ndarray:
