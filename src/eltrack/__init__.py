@@ -40,12 +40,14 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "ResultAccessor": (".accessor", "ResultAccessor"),
     "Scenario": (".scenario", "Scenario"),
     "ScenarioError": (".scenario", "ScenarioError"),
+    "SmoothnessWarning": (".references", "SmoothnessWarning"),
     "SimulationInterrupted": (".experiment", "SimulationInterrupted"),
     "Sweep": (".studies.sweep", "Sweep"),
     "arm2_plant": (".plants.arm2", "arm2_plant"),
     "circle_reference": (".references", "circle_reference"),
     "compute_metrics": (".metrics", "compute_metrics"),
     "computed_torque_controller": (".controllers.computed_torque", "computed_torque_controller"),
+    "csv_reference": (".references", "csv_reference"),
     "el_plant": (".plants.el", "el_plant"),
     "figure_eight_reference": (".references", "figure_eight_reference"),
     "load_campaign": (".campaign.spec", "load_campaign"),
@@ -54,6 +56,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "model_plant": (".plants.el", "model_plant"),
     "open_campaign": (".campaign.store", "open_campaign"),
     "pid_controller": (".controllers.pid", "pid_controller"),
+    "python_reference": (".references", "python_reference"),
     "ranb_controller": (".controllers.ranb", "ranb_controller"),
     "run_campaign": (".campaign.run", "run_campaign"),
     "run_comparison": (".studies.compare", "compare"),
@@ -65,8 +68,10 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "simulate_batch": (".sim.batch", "simulate_batch"),
     "sinusoid_reference": (".references", "sinusoid_reference"),
     "sliding_mode_controller": (".controllers.sliding_mode", "sliding_mode_controller"),
+    "spline_reference": (".references", "spline_reference"),
     "urdf_plant": (".plants.urdf", "urdf_plant"),
     "usv_plant": (".plants.usv", "usv_plant"),
+    "waypoint_reference": (".references", "waypoint_reference"),
 }
 
 __all__ = [
@@ -85,11 +90,13 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "SimulationInterrupted",
+    "SmoothnessWarning",
     "Sweep",
     "arm2_plant",
     "circle_reference",
     "compute_metrics",
     "computed_torque_controller",
+    "csv_reference",
     "el_plant",
     "figure_eight_reference",
     "load_campaign",
@@ -98,6 +105,7 @@ __all__ = [
     "model_plant",
     "open_campaign",
     "pid_controller",
+    "python_reference",
     "ranb_controller",
     "run_campaign",
     "run_comparison",
@@ -109,8 +117,10 @@ __all__ = [
     "simulate_batch",
     "sinusoid_reference",
     "sliding_mode_controller",
+    "spline_reference",
     "urdf_plant",
     "usv_plant",
+    "waypoint_reference",
 ]
 
 
@@ -170,9 +180,14 @@ if TYPE_CHECKING:
     from .plants.usv import usv_plant as usv_plant
     from .plots import save_paper_figures as save_paper_figures
     from .references import Reference as Reference
+    from .references import SmoothnessWarning as SmoothnessWarning
     from .references import circle_reference as circle_reference
+    from .references import csv_reference as csv_reference
     from .references import figure_eight_reference as figure_eight_reference
+    from .references import python_reference as python_reference
     from .references import sinusoid_reference as sinusoid_reference
+    from .references import spline_reference as spline_reference
+    from .references import waypoint_reference as waypoint_reference
     from .result import load_dataset as load_dataset
     from .result import save_dataset as save_dataset
     from .scenario import Scenario as Scenario

@@ -7,11 +7,12 @@ so derivatives are analytic, never finite differences.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 
+from .._jit import bridge
 from ..plants.base import vector
 
 __all__ = ["Reference"]
@@ -44,17 +45,31 @@ class Reference:
             self.params, np.size(self.params), f"the {self.name} reference's parameters"
         )
         object.__setattr__(self, "params", params)
+        if bridge.is_caller(self.kernel):
+            # A Python function behind the callback, found by the key the parameters end
+            # with: held while this reference (or any copy of it) lives, as a plant's model.
+            bridge.hold(int(self.params[-1]), self)
+
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        # Copies and pickles go through the constructor, so a copy holds the function too.
+        return _reference_from_fields, ({f.name: getattr(self, f.name) for f in fields(self)},)
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Evaluate ``(p_d, p_d', p_d'')`` at time ``t``."""
         out = np.empty(3 * self.n)
-        self.kernel(float(t), self.params, out)
+        with bridge.reraised():
+            self.kernel(float(t), self.params, out)
         n = self.n
         return out[:n].copy(), out[n : 2 * n].copy(), out[2 * n :].copy()
 
     def sample(self, times: np.ndarray) -> np.ndarray:
         """Evaluate at many times; returns shape ``(len(times), 3, n)``."""
         out = np.empty((len(times), 3 * self.n))
-        for i, t in enumerate(times):
-            self.kernel(float(t), self.params, out[i])
+        with bridge.reraised():
+            for i, t in enumerate(times):
+                self.kernel(float(t), self.params, out[i])
         return out.reshape(len(times), 3, self.n)
+
+
+def _reference_from_fields(values: dict[str, Any]) -> Reference:
+    return Reference(**values)

@@ -35,7 +35,7 @@ __all__ = [
 
 # Suffixes of the files a table's path keys name; a value with none of them and no folder in
 # it is a name (a shipped parameter set, a robot, an importable module).
-_FILE_SUFFIXES = (".py", ".toml", ".urdf")
+_FILE_SUFFIXES = (".py", ".toml", ".urdf", ".csv")
 
 
 def _is_relative_path(value: Any) -> bool:

@@ -167,7 +167,7 @@ class Scenario(ConfigSection):
         # Overflow is reported by the plant's own check, not as numpy's warnings.
         with np.errstate(over="ignore", invalid="ignore"):
             plant = in_section("plant", self.plant.build)
-        reference = in_section("reference", self.reference.build, plant)
+        reference = in_section("reference", self.reference.build, plant, self.simulation.horizon)
         controller = in_section("controller", self.controller.build, plant)
         if reference.n != plant.n:
             raise ScenarioError(

@@ -21,7 +21,9 @@ from ..plants.usv import usv_plant
 from ..references import (
     Reference,
     circle_reference,
+    csv_reference,
     figure_eight_reference,
+    load_python_reference,
     sinusoid_reference,
 )
 from .errors import ScenarioError
@@ -31,11 +33,13 @@ __all__ = [
     "REFERENCE_KINDS",
     "Arm2PlantConfig",
     "CircleReferenceConfig",
+    "CsvReferenceConfig",
     "Disturbance",
     "FigureEightReferenceConfig",
     "JointDisturbance",
     "PlantConfig",
     "PythonPlantConfig",
+    "PythonReferenceConfig",
     "ReferenceConfig",
     "SinusoidReferenceConfig",
     "UrdfPlantConfig",
@@ -297,8 +301,8 @@ class CircleReferenceConfig(_Section):
     center: list[float] = [0.0, 0.0]
     heading_offset: float = math.pi / 2
 
-    def build(self, plant: Plant) -> Reference:
-        """The reference this section describes, for ``plant``."""
+    def build(self, plant: Plant, horizon: float = 100.0) -> Reference:
+        """The reference this section describes, for ``plant`` and a run of ``horizon`` s."""
         if len(self.center) != 2:
             raise ScenarioError("reference.center: needs 2 entries")
         return circle_reference(
@@ -315,8 +319,8 @@ class FigureEightReferenceConfig(_Section):
     angular_rate: float = Field(0.1, gt=0)
     center: list[float] = [0.0, 0.0]
 
-    def build(self, plant: Plant) -> Reference:
-        """The reference this section describes, for ``plant``."""
+    def build(self, plant: Plant, horizon: float = 100.0) -> Reference:
+        """The reference this section describes, for ``plant`` and a run of ``horizon`` s."""
         if len(self.center) != 2:
             raise ScenarioError("reference.center: needs 2 entries")
         return figure_eight_reference(
@@ -333,8 +337,8 @@ class SinusoidReferenceConfig(_Section):
     angular_frequency: list[float]
     phase: list[float] = []
 
-    def build(self, plant: Plant) -> Reference:
-        """The reference this section describes, for ``plant``."""
+    def build(self, plant: Plant, horizon: float = 100.0) -> Reference:
+        """The reference this section describes, for ``plant`` and a run of ``horizon`` s."""
         for name in ("offset", "amplitude", "angular_frequency", "phase"):
             size = len(getattr(self, name))
             if size != plant.n and not (name == "phase" and size == 0):
@@ -346,8 +350,59 @@ class SinusoidReferenceConfig(_Section):
         )
 
 
+class PythonReferenceConfig(_Section):
+    """A reference from a user's function ``f(t, **options) -> (p_d, p_d', p_d'')``
+    (references/user.py): compiled when it is ``numba.njit``, else called back.
+
+    ``module``: a ``.py`` file (relative to the scenario file's folder) or an importable
+    module; ``function`` names the function in it; ``options`` are its keyword arguments, real
+    numbers. The derivatives are checked against central differences over the run's horizon.
+    """
+
+    kind: Literal["python"] = "python"
+    PATH_KEYS = ("module",)
+    module: str
+    function: str = "reference"
+    options: dict[str, float] = {}
+
+    def build(self, plant: Plant, horizon: float = 100.0) -> Reference:
+        """The reference this section describes, for ``plant`` and a run of ``horizon`` s."""
+        return load_python_reference(
+            self.module, self.function, dict(self.options), horizon=horizon
+        )
+
+
+class CsvReferenceConfig(_Section):
+    """A reference through the samples of a CSV file (references/table.py, spline.py).
+
+    ``file``: relative to the scenario file's folder. ``time_column`` and ``columns`` name its
+    columns (``columns`` empty: every other column, in order). ``mode = "series"``: the
+    quintic spline through every row, ``ends = "rest"`` (at rest at the first and last row) or
+    ``"natural"``; ``mode = "waypoints"``: at rest at each row, minimum-jerk in between. Held
+    at the last row's position after it.
+    """
+
+    kind: Literal["csv"] = "csv"
+    PATH_KEYS = ("file",)
+    file: str
+    time_column: str = "t"
+    columns: list[str] = []
+    mode: Literal["series", "waypoints"] = "series"
+    ends: Literal["rest", "natural"] = "rest"
+
+    def build(self, plant: Plant, horizon: float = 100.0) -> Reference:
+        """The reference this section describes, for ``plant`` and a run of ``horizon`` s."""
+        return csv_reference(
+            self.file, self.time_column, self.columns or None, self.mode, self.ends
+        )
+
+
 ReferenceConfig = Annotated[
-    CircleReferenceConfig | FigureEightReferenceConfig | SinusoidReferenceConfig,
+    CircleReferenceConfig
+    | FigureEightReferenceConfig
+    | SinusoidReferenceConfig
+    | PythonReferenceConfig
+    | CsvReferenceConfig,
     Field(discriminator="kind"),
 ]
 
