@@ -445,10 +445,11 @@ def test_a_python_function_reference_runs_the_loop_as_the_built_in_one(arm):
 
 
 def test_the_loop_tracks_a_csv_reference_sampled_from_the_sinusoid(arm, tmp_path):
-    # The sinusoid sampled every 20 ms past the horizon, through a natural quintic: the loop on
-    # it follows the built-in run within what the spline itself differs from the sinusoid.
+    # The sinusoid sampled every 20 ms from before the start to past the horizon, through a
+    # natural quintic (its end conditions then act outside the run): the loop on it follows
+    # the built-in run within what the spline itself differs from the sinusoid.
     plant, sinusoid, controller, built_in = arm
-    t = np.arange(0.0, HORIZON + 0.5, 0.02)
+    t = np.arange(-0.5, HORIZON + 0.5, 0.02)
     samples = sinusoid.sample(t)[:, 0]
     path = tmp_path / "sinusoid.csv"
     _write(path, "t,q1,q2", np.column_stack([t, samples]))
@@ -461,11 +462,11 @@ def test_the_loop_tracks_a_csv_reference_sampled_from_the_sinusoid(arm, tmp_path
     spline = ref.sample(times)
     np.testing.assert_array_equal(ds.p_d.values, spline[:, 0])
     np.testing.assert_array_equal(ds.p_d_ddot.values, spline[:, 2])
-    # The spline's error (largest in p_d'', near t = 0 where the natural end conditions
-    # differ from the sinusoid's); the PID loop maps it into p with a gain below one (its
-    # error dynamics are well damped), so 10x of it bounds the difference of the two runs.
+    # The spline's error, largest in p_d'' (O(h^4) for a quintic, h = 20 ms); the PID loop
+    # maps it into p with a gain below one (its error dynamics are well damped), so 10x of it
+    # bounds the difference of the two runs.
     deviation = np.abs(spline - exact).max()
-    assert 0 < deviation < 1e-3
+    assert 0 < deviation < 1e-8
     difference = np.abs(ds.p.values - built_in.p.values).max()
     assert difference <= 10 * deviation
     # And it tracks: the tracking error after the first 0.5 s is the built-in run's, to that.
