@@ -17,6 +17,7 @@ from scipy.interpolate import BPoly, make_interp_spline
 from eltrack import (
     SmoothnessWarning,
     csv_reference,
+    load_campaign,
     load_scenario,
     pid_controller,
     python_reference,
@@ -407,6 +408,28 @@ def test_scenario_errors_name_the_reference_keys(tmp_path, restored_path):
     for overrides, message in cases:
         with pytest.raises(ScenarioError, match=message):
             load_scenario("arm2", overrides).build()
+
+
+def test_a_campaign_names_the_reference_file_absolutely_and_fingerprints_it(tmp_path, monkeypatch):
+    # [set] paths are the working directory's; the workers may run elsewhere, and an edited
+    # file is another campaign.
+    monkeypatch.chdir(tmp_path)
+    t, p = _series(m=9, horizon=8.0)
+    _write(tmp_path / "joints.csv", "t,q1,q2", np.column_stack([t, p]))
+    spec = tmp_path / "spec.toml"
+    spec.write_text(
+        'name = "refs"\nscenario = "arm2"\nruns = 4\nseed = 1\n[set]\n'
+        '"reference.kind" = "csv"\n"reference.file" = "joints.csv"\n'
+        '"simulation.horizon" = 8.0\n[[vary]]\nkey = "reference.mode"\n'
+        'distribution = "choice"\nvalues = ["series", "waypoints"]\n'
+    )
+    campaign = load_campaign(spec)
+    assert campaign.scenario.reference.file == str(tmp_path / "joints.csv")
+    modes = {campaign.scenario_for(i).reference.mode for i in range(4)}
+    assert modes <= {"series", "waypoints"}
+    before = campaign.fingerprint()["files"]["reference.file"]
+    _write(tmp_path / "joints.csv", "t,q1,q2", np.column_stack([t, 2 * p]))
+    assert load_campaign(spec).fingerprint()["files"]["reference.file"] != before
 
 
 # --- closed loops -------------------------------------------------------------------------

@@ -301,13 +301,16 @@ class Campaign:
 
 
 def local_files(scenario: Scenario) -> dict[str, Path]:
-    """The plant settings that name a file (a ship or arm parameter set, a URDF file, a
-    user's module): dotted key -> that file, as its loader would find it from here."""
+    """The plant and reference settings that name a file (a ship or arm parameter set, a URDF
+    file, a user's module, a reference's CSV): dotted key -> that file, as its loader would
+    find it from here."""
     out = {}
-    for name in ("parameters", "urdf", "module"):
-        value = getattr(scenario.plant, name, None)
-        if isinstance(value, str) and Path(value).expanduser().is_file():
-            out[f"plant.{name}"] = Path(value).expanduser().resolve()
+    for section, names in (("plant", ("parameters", "urdf", "module")),
+                           ("reference", ("module", "file"))):  # fmt: skip
+        for name in names:
+            value = getattr(getattr(scenario, section), name, None)
+            if isinstance(value, str) and Path(value).expanduser().is_file():
+                out[f"{section}.{name}"] = Path(value).expanduser().resolve()
     return out
 
 
