@@ -7,6 +7,7 @@ from __future__ import annotations
 import re
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -408,6 +409,26 @@ def test_scenario_errors_name_the_reference_keys(tmp_path, restored_path):
     for overrides, message in cases:
         with pytest.raises(ScenarioError, match=message):
             load_scenario("arm2", overrides).build()
+
+
+def test_the_example_scenarios_build_their_references(restored_path):
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    plant, ref, _ = load_scenario(examples / "reference_csv.toml").build()
+    # The file's rows, reached at rest; the arm starts on the first.
+    rows = np.loadtxt(examples / "reference_waypoints.csv", delimiter=",", skiprows=2)
+    got = ref.sample(rows[:, 0])
+    np.testing.assert_allclose(got[:, 0], rows[:, 1:], atol=1e-15)
+    np.testing.assert_allclose(got[:, 1:], 0.0, atol=1e-13)
+    np.testing.assert_array_equal(plant.initial_state[:2], rows[0, 1:])
+    plain = load_scenario(examples / "reference_function.toml").build()[1]
+    compiled = load_scenario(
+        examples / "reference_function.toml", {"reference.function": "lissajous_jit"}
+    ).build()[1]
+    assert hasattr(compiled.kernel, "py_func") and compiled.params.tolist() == [0.3, 0.8]
+    for t in (0.0, 1.7, 9.2):
+        # Two evaluations of one formula, numpy's and numba's: to an ulp or so.
+        np.testing.assert_allclose(np.stack(compiled(t)), np.stack(plain(t)), rtol=1e-14)
+    np.testing.assert_array_equal(plain(0.0)[0], [0.4, 0.9])  # the arm's initial position
 
 
 def test_a_campaign_names_the_reference_file_absolutely_and_fingerprints_it(tmp_path, monkeypatch):
