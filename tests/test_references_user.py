@@ -29,6 +29,7 @@ from eltrack import (
 from eltrack.controllers.gain_rules import input_scale
 from eltrack.references import check_derivatives
 from eltrack.scenario import ScenarioError
+from eltrack.status import MODEL_RAISED
 
 EPS = np.finfo(float).eps
 
@@ -486,6 +487,22 @@ def test_a_python_function_reference_runs_the_loop_as_the_built_in_one(arm):
     # numpy's sin and eltrack's compiled one differ by an ulp: rounding (tests/rounding.py).
     for name in ("p_d", "p_d_ddot", "p", "tau"):
         assert_close(ds[name].values, built_in[name].values, err_msg=name)
+
+
+def test_a_python_reference_that_raises_mid_run_stops_the_run_and_is_named(arm):
+    plant, sinusoid, controller, _ = arm
+
+    def failing(t):
+        if t > 0.75:
+            raise RuntimeError("out of table")
+        return tuple(sinusoid(t))
+
+    ref = python_reference(failing, horizon=0.5)  # checked where it works
+    ds = simulate(plant, ref, controller, dt=1e-3, horizon=HORIZON, record_every=10)
+    assert ds.attrs["status_code"] == MODEL_RAISED
+    assert "RuntimeError: out of table" in ds.attrs["status"]
+    # The last valid sample is the one before the step whose stages passed 0.75 s.
+    assert 0.749 <= ds.attrs["stop_time"] <= 0.75
 
 
 def test_the_loop_tracks_a_csv_reference_sampled_from_the_sinusoid(arm, tmp_path):

@@ -174,7 +174,7 @@ def _first_jump(reference: Reference, breaks: np.ndarray) -> str | None:
         for d, name in enumerate(_DERIVATIVES):
             # The limits of one polynomial evaluated at its two ends: rounding alone leaves
             # them a few ulps of the coefficients' size apart (the interior breaks of a
-            # spline agree to ~1e-13 of the scale); a jump is far larger.
+            # spline agree to ~1e-14 of the scale); a jump is far larger.
             gap = np.abs(left[d] - right[d])
             bad = np.flatnonzero(gap > 1e-9 * scale[d])
             if bad.size:
