@@ -4,6 +4,9 @@ malformed files, the scenario tables, and closed loops on them."""
 
 from __future__ import annotations
 
+import copy
+import gc
+import pickle
 import re
 import sys
 import warnings
@@ -26,6 +29,7 @@ from eltrack import (
     spline_reference,
     waypoint_reference,
 )
+from eltrack._jit import bridge
 from eltrack.controllers.gain_rules import input_scale
 from eltrack.references import check_derivatives
 from eltrack.scenario import ScenarioError
@@ -83,6 +87,20 @@ def test_right_derivatives_pass_and_the_values_are_the_functions():
         want = _lissajous(t, 3.0)
         for g, w in zip(got, want, strict=True):
             np.testing.assert_array_equal(g, w)  # the same Python function, called back
+
+
+def test_a_copy_of_a_python_reference_keeps_its_function_after_the_original_goes():
+    ref = python_reference(_lissajous, {"a": 3.0}, horizon=5.0)
+    key = int(ref.params[-1])
+    copies = [pickle.loads(pickle.dumps(ref)), copy.copy(ref), copy.deepcopy(ref)]
+    del ref
+    gc.collect()
+    for c in copies:
+        np.testing.assert_array_equal(np.stack(c(1.1)), np.stack(_lissajous(1.1, 3.0)))
+    # And once none is left, the function is let go (no registry that only grows).
+    del copies, c
+    gc.collect()
+    assert key not in bridge._models
 
 
 def test_a_fast_large_reference_is_not_flagged():
