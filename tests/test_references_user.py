@@ -33,6 +33,7 @@ from eltrack._jit import bridge
 from eltrack.controllers.gain_rules import input_scale
 from eltrack.references import check_derivatives
 from eltrack.scenario import ScenarioError
+from eltrack.sim.closed_loop import build_closed_loop
 from eltrack.status import MODEL_RAISED
 
 EPS = np.finfo(float).eps
@@ -553,3 +554,15 @@ def test_the_loop_tracks_a_csv_reference_sampled_from_the_sinusoid(arm, tmp_path
     z_csv = np.abs(ds.z1.values[late]).max()
     z_sin = np.abs(built_in.z1.values[late]).max()
     assert abs(z_csv - z_sin) <= 10 * deviation + 1e-12
+
+
+def test_a_csv_reference_is_inlined_into_the_loop_as_a_built_in_one(arm, tmp_path):
+    # It allocates nothing and calls only eltrack's code: no numba runtime in the right-hand
+    # side (docs/design.md, "what the compiler is allowed to see"); a Python function keeps it.
+    plant, sinusoid, controller, _ = arm
+    t, p = _series()
+    loops = [
+        build_closed_loop(plant, spline_reference(t, p), controller),
+        build_closed_loop(plant, python_reference(_lissajous, horizon=1.0), controller),
+    ]
+    assert [loop.rhs.targetoptions["_nrt"] for loop in loops] == [False, True]

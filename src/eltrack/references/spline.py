@@ -48,7 +48,7 @@ class SmoothnessWarning(UserWarning):
     """A reference's ``p_d``, ``p_d'`` or ``p_d''`` jumps: the law's α̇ assumes them smooth."""
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _piece(params: np.ndarray, t: float) -> int:
     """The piece j with ``x_j <= t < x_{j+1}`` (bisection; t inside ``[x_0, x_m)``)."""
     m = int(params[_M])
@@ -63,7 +63,9 @@ def _piece(params: np.ndarray, t: float) -> int:
     return lo
 
 
-@njit(cache=True)
+# Inlined into the closed loop like the built-in references: it allocates nothing and calls
+# only eltrack's code, so the right-hand side over it is built without numba's runtime.
+@njit(cache=True, inline="always")
 def piecewise_kernel(t: float, params: np.ndarray, out: np.ndarray) -> None:
     """``[p_d, p_d', p_d'']`` of a piecewise polynomial (layout in the module docstring).
 
