@@ -4,7 +4,9 @@ Times the full paper run (100 s at dt = 1 ms, 100 000 RK4 steps) after compilati
 the same process, a plain numpy implementation of the same closed loop (tests/
 reference_model.py: explicit matrices, ``numpy.linalg.solve``, the loop of Ψ by the quadratic
 formula) stepped with RK4 in a Python loop over a short horizon. Prints a table, then one JSON
-line: ``us_per_step``, ``baseline_us_per_step``, ``ratio``, ``compile_s``.
+line: ``us_per_step``, ``baseline_us_per_step``, ``ratio``, ``compile_s``; beside them the
+same run without the network's term and through the digital loop (``digital.sample_period =
+dt``, every other option off).
 
 Usage: ``python benchmarks/bench_paper.py [--baseline-steps N] [--repeats R]``
 """
@@ -69,6 +71,11 @@ def main() -> None:
     us_net_off, _ = best_us_per_step(
         scenario.with_overrides({"controller.use_network": False}), args.repeats
     )
+    # The digital loop at Ts = dt with no limit, no sensor: the cost of the options' driver
+    # itself against the continuous loop (off, a run is the continuous loop: the line above).
+    us_digital, _ = best_us_per_step(
+        scenario.with_overrides({"digital.sample_period": scenario.simulation.dt}), args.repeats
+    )
     _, _, controller = scenario.build()
     network = scenario.controller.rbf.build(3)
     base = numpy_baseline(network, controller, args.baseline_steps, scenario.simulation.dt)
@@ -77,6 +84,10 @@ def main() -> None:
         f"{args.repeats}; first-call compile/load {compile_s:.2f} s)"
     )
     print(f"  without the network: {us_net_off:8.3f} us per RK4 step (RBF {us - us_net_off:.3f})")
+    print(
+        f"digital loop, Ts = dt: {us_digital:8.3f} us per RK4 step ({us_digital / us:.2f} x the "
+        "continuous loop; the law once per step, not per stage)"
+    )
     print(f"plain numpy loop     : {base:8.1f} us per RK4 step ({args.baseline_steps} steps)")
     print(f"ratio                : {base / us:8.0f} x")
     print(
@@ -84,6 +95,7 @@ def main() -> None:
             {
                 "us_per_step": round(us, 4),
                 "us_per_step_without_network": round(us_net_off, 4),
+                "us_per_step_digital": round(us_digital, 4),
                 "baseline_us_per_step": round(base, 2),
                 "ratio": round(base / us, 1),
                 "compile_s": round(compile_s, 3),

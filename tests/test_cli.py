@@ -162,7 +162,7 @@ def test_a_result_file_that_cannot_be_run_again_exits_2(tmp_path):
 def test_an_unknown_scenario_name_suggests_the_closest_built_in():
     result = runner.invoke(app, ["run", "paper_usvv"])
     assert result.exit_code == 2
-    assert "did you mean 'paper_usv'?" in _text(result)
+    assert "did you mean 'paper_usv' or 'paper_usv_real'?" in _text(result)
     result = runner.invoke(app, ["compare", "usv_figure_8"])
     assert result.exit_code == 2 and "did you mean 'usv_figure_eight'" in _text(result)
     # Nothing close: the list of built-in names only.

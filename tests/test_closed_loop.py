@@ -347,7 +347,8 @@ def test_a_force_that_is_not_finite_at_an_rk4_stage_is_named_as_such():
 
 
 def test_monitor_layout_is_stable():
-    assert MONITORS[-2:] == ("loop_gain", "robust_gain")
+    # Results and accumulators index the monitors by position: a new one goes at the end.
+    assert MONITORS[-3:] == ("loop_gain", "robust_gain", "saturated")
     assert NONFINITE_STATE != OK
 
 
