@@ -47,7 +47,9 @@ EFFECTS = {
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--horizon", type=float, default=200.0)
-    parser.add_argument("--controllers", default="ranb,adaptive_backstepping,pid,computed_torque,sliding_mode_sat")
+    parser.add_argument(
+        "--controllers", default="ranb,adaptive_backstepping,pid,computed_torque,sliding_mode_sat"
+    )
     args = parser.parse_args()
     print(
         "| effect | controller | RMS z1 position (m) | RMS z1 heading (rad) | "
