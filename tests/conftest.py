@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 
@@ -9,6 +10,11 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
+
+# A shell without job control starts background jobs with SIGINT ignored, and Python then
+# leaves it so: the tests of Ctrl-C (and their subprocesses) need the usual handler.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 from eltrack import circle_reference, load_scenario, ranb_controller, usv_plant  # noqa: E402
 from eltrack.nn.rbf import RBFNetwork  # noqa: E402

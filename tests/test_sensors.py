@@ -17,6 +17,8 @@ from eltrack.reality import DigitalControl, Sensors, digital_controller
 from eltrack.reality.noise import gaussian, uniform
 from eltrack.scenario import ScenarioError
 from eltrack.sim.batch import simulate_batch
+from eltrack.sim.closed_loop import build_closed_loop
+from eltrack.sim.simulate import run_loop
 
 DT = 1e-3
 TS = 5e-3
@@ -149,6 +151,20 @@ def test_seeded_noise_repeats_in_any_batch(arm):
     assert not np.array_equal(runs[0].rec_y, runs[1].rec_y)
     again, _ = simulate_batch([(plant, reference, make(1))], DT, HORIZON, record_every=1)
     np.testing.assert_array_equal(again[0].rec_y, runs[0].rec_y)
+
+
+def test_noise_does_not_depend_on_the_stretches_a_run_is_stepped_in(arm):
+    # The driver runs in stretches (progress, Ctrl-C); counter-based draws carry no state
+    # between them: one stretch or seven, the same kernel gives the same bits.
+    plant, reference, pid = arm
+    controller = digital_controller(
+        pid, plant, DigitalControl(TS), sensors=Sensors(velocity_noise=0.01, delay=1, seed=4)
+    )
+    loop = build_closed_loop(plant, reference, controller)
+    one = run_loop(loop, plant, reference, controller, DT, 500, 1, chunks=1)
+    seven = run_loop(loop, plant, reference, controller, DT, 500, 1, chunks=7)
+    np.testing.assert_array_equal(one.y, seven.y)
+    np.testing.assert_array_equal(one.acc, seven.acc)
 
 
 @pytest.mark.parametrize(
