@@ -331,7 +331,10 @@ def _run(plant, reference, controller, chunks: int = 50):
     return run_loop(loop, plant, reference, controller, 1e-3, 1500, 50, chunks=chunks)
 
 
-def test_closed_loop_in_a_current_and_waves_repeats_bit_for_bit(reference, controller, plant):
+def test_closed_loop_in_a_current_and_waves_repeats_bit_for_bit(reference, plant):
+    # Under PID: the plant's kernel is what is tested, and the law's compile would be most of
+    # the test's time (the ship under PID is the baselines' composition).
+    controller = load_scenario("paper_usv", {"controller.kind": "pid"}).build()[2]
     still = usv_plant(current=OceanCurrent())  # the environment's kernel, no current, no waves
     sea = usv_plant(
         current=OceanCurrent(0.15, 2.0, time_constant=10.0, speed_std=0.03, direction_std=0.1),
