@@ -135,3 +135,36 @@ def test_one_process_compiles_a_cached_kernel_while_the_others_wait() -> None:
     assert _enter_while_held(_uncached_kernel) == ["second in", "first done"]
     assert _cached_kernel(1.0) == 2.0
     assert _enter_while_held(_cached_kernel) == ["second in", "first done"]
+
+
+@njit(inline="always")
+def _branchy(x):
+    # Several blocks, so the inliner copies several with one scope.
+    if x > 1.0:
+        y = x * x
+    elif x < -1.0:
+        y = -x
+    else:
+        y = 0.5 * x
+    for _ in range(2):
+        y += 1.0
+    return y
+
+
+@njit
+def _calls_branchy_twice(a, b):
+    return _branchy(a) + 10.0 * _branchy(b)
+
+
+def test_the_inliner_copies_one_scope_and_inlines_right() -> None:
+    from numba.core import inline_closurecall, ir
+
+    from eltrack._jit.inline_copies import install
+
+    assert install()  # installed by eltrack._jit.specialize, and again a no-op
+    assert getattr(inline_closurecall.InlineWorker.inline_ir, "_eltrack_shared_scope", False)
+    for a, b in ((2.0, -3.0), (0.4, 1.5), (-2.0, 0.0)):
+        expected = _branchy.py_func(a) + 10.0 * _branchy.py_func(b)
+        assert _calls_branchy_twice(a, b) == expected
+    # Outside an inlining numba's own copy of a scope is back.
+    assert "__deepcopy__" not in vars(ir.Scope)

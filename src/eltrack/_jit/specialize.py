@@ -40,7 +40,12 @@ import llvmlite.binding as llvm
 import numba
 import numpy as np
 
+from .inline_copies import install as _install_inline_copies
+
 __all__ = ["UNBOUND", "cacheable", "reaches_only", "specialize"]
+
+# Before any composition compiles (inline_copies says why).
+_install_inline_copies()
 
 
 class _Unbound:
