@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hand_loop import rk4_held
 from rounding import assert_close
 
 from eltrack import ControllerStepper, load_scenario, simulate
@@ -44,14 +45,6 @@ def _run(arm, digital=None, actuators=None, horizon=HORIZON, dt=DT):
     return simulate(plant, reference, controller, dt=dt, horizon=horizon, record_every=1)
 
 
-def _rk4(plant, t, x, tau, h):
-    k1 = plant.derivative(t, x, tau)
-    k2 = plant.derivative(t + h / 2, x + h / 2 * k1, tau)
-    k3 = plant.derivative(t + h / 2, x + h / 2 * k2, tau)
-    k4 = plant.derivative(t + h, x + h * k3, tau)
-    return x + h / 6 * (k1 + 2 * (k2 + k3) + k4)
-
-
 @pytest.mark.parametrize("delay", [False, True])
 def test_the_hold_is_a_hand_stepped_sampled_loop(arm, delay):
     # The law at every 5th step through the user-loop stepper (Euler estimates over Ts), its
@@ -68,7 +61,7 @@ def test_the_hold_is_a_hand_stepped_sampled_loop(arm, delay):
         tau = stepper.step(j * ts, x[:2], x[2:])
         held, waiting = (waiting, tau) if delay else (tau, waiting)
         for i in range(m):
-            x = _rk4(plant, (j * m + i) * DT, x, held, DT)
+            x = rk4_held(plant, (j * m + i) * DT, x, held, DT)
             positions.append(x[:2].copy())
     # Two compilations and numpy: rounding only (tests/rounding.py), carried by a stable loop.
     assert_close(ds.p.values, np.array(positions))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hand_loop import rk4_held
 from rounding import assert_close
 from scipy import signal, stats
 
@@ -29,14 +30,6 @@ HORIZON = 0.5
 @pytest.fixture(scope="module")
 def arm():
     return load_scenario("arm2", {"controller.kind": "pid"}).build()
-
-
-def _rk4(plant, t, x, tau, h):
-    k1 = plant.derivative(t, x, tau)
-    k2 = plant.derivative(t + h / 2, x + h / 2 * k1, tau)
-    k3 = plant.derivative(t + h / 2, x + h / 2 * k2, tau)
-    k4 = plant.derivative(t + h, x + h * k3, tau)
-    return x + h / 6 * (k1 + 2 * (k2 + k3) + k4)
 
 
 def test_the_draws_are_standard_normal_and_independent():
@@ -78,7 +71,7 @@ def _hand_loop(arm, sensors: Sensors):
             filt = phi @ filt + np.outer(gamma, pm)
         tau = stepper.step(j * TS, pm, vm)
         for i in range(M):
-            x = _rk4(plant, (j * M + i) * DT, x, tau, DT)
+            x = rk4_held(plant, (j * M + i) * DT, x, tau, DT)
             positions.append(x[:2].copy())
     return np.array(positions), ring
 

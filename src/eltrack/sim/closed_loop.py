@@ -402,17 +402,7 @@ def _build_digital(kernels, layout, reality, nx, nc, work_size, compiled):
     rhs_fn, step_fn, advance_fn, scratch_size, stage = build_digital_driver(
         space, layout, reality, nx, nc, work_size, record if compiled else record.py_func, compiled
     )
-    return ClosedLoop(
-        rhs=rhs_fn,
-        step=step_fn,
-        advance=advance_fn,
-        layout=layout,
-        nx=nx,
-        nc=nc,
-        scratch_size=scratch_size,
-        stage=stage,
-        compiled=compiled,
-    )
+    return ClosedLoop(rhs_fn, step_fn, advance_fn, layout, nx, nc, scratch_size, stage, compiled)
 
 
 @lru_cache(maxsize=64)
@@ -480,14 +470,4 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled, reality=None):
         space["step"] = step_fn
         space["keep_last"] = specialize(_keep_last_template, space)
         advance_fn = specialize(_advance_template, space)
-    return ClosedLoop(
-        rhs=rhs_fn,
-        step=step_fn,
-        advance=advance_fn,
-        layout=layout,
-        nx=nx,
-        nc=nc,
-        scratch_size=scratch_size,
-        stage=stage,
-        compiled=compiled,
-    )
+    return ClosedLoop(rhs_fn, step_fn, advance_fn, layout, nx, nc, scratch_size, stage, compiled)
