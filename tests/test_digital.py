@@ -231,3 +231,22 @@ def test_a_real_scenario_under_the_plants_limits_warns_when_it_cannot_follow():
     # Without saturation there is nothing to check.
     ideal = load_scenario("paper_usv").build()
     assert reference_feasibility(*ideal, 1.0) is None
+
+
+def test_the_sea_state_campaign_varies_the_real_options():
+    # Its runs are paper_usv_real with their own current, sea and noise seed: each builds, as
+    # a campaign's worker builds it.
+    from pathlib import Path
+
+    from eltrack.campaign import load_campaign
+
+    spec = Path(__file__).parents[1] / "examples/campaign_sea_states.toml"
+    campaign = load_campaign(spec)
+    seen = []
+    for i in range(3):
+        scenario = campaign.scenario_for(i)
+        plant, _, controller = scenario.build()
+        assert controller.metadata["digital"]["sensors"]["seed"] == scenario.sensors.seed
+        seen.append((scenario.plant.waves.hs, scenario.plant.current.speed))
+        assert 0.0 <= seen[-1][0] <= 0.02 and 0.0 <= seen[-1][1] <= 0.08
+    assert len(set(seen)) == 3
