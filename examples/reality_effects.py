@@ -39,6 +39,19 @@ EFFECTS = {
     "thrust limits, no anti-windup": LIMITS,
     "thrust limits, freeze": {**LIMITS, "actuators.anti_windup": "freeze"},
     "noisy position and velocity, 50 Hz": {**DIGITAL, **SENSORS},
+    "velocity estimated from noisy positions, 50 Hz": {
+        **DIGITAL,
+        "sensors.position_noise": SENSORS["sensors.position_noise"],
+        "sensors.velocity": "estimated",
+        "sensors.seed": 1,
+    },
+    "velocity estimated, 100 Hz, filter at 60 rad/s": {
+        "digital.sample_period": 0.01,
+        "sensors.position_noise": SENSORS["sensors.position_noise"],
+        "sensors.velocity": "estimated",
+        "sensors.filter_bandwidth": 60.0,
+        "sensors.seed": 1,
+    },
     "current and waves": SEA,
     "all together": {**DIGITAL, **LIMITS, "actuators.anti_windup": "freeze", **SENSORS, **SEA},
 }  # fmt: skip
@@ -47,6 +60,7 @@ EFFECTS = {
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--horizon", type=float, default=200.0)
+    parser.add_argument("--only", help="run only the effects whose label contains this text")
     parser.add_argument(
         "--controllers", default="ranb,adaptive_backstepping,pid,computed_torque,sliding_mode_sat"
     )
@@ -57,6 +71,8 @@ def main() -> None:
     )
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for label, values in EFFECTS.items():
+        if args.only and args.only not in label:
+            continue
         overrides = {**BASE, **values, "simulation.horizon": args.horizon}
         scenario = load_scenario("paper_usv", overrides)
         with warnings.catch_warnings():
