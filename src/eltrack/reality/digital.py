@@ -172,8 +172,8 @@ def digital_options(controller: Controller) -> dict[str, Any] | None:
     return controller.metadata.get(DIGITAL)
 
 
-def law_of(controller: Controller, nu: int) -> tuple[RealityLayout, DigitalControl] | None:
-    """The layout and the digital options of a wrapped controller, or None."""
+def law_of(controller: Controller, nu: int) -> RealityLayout | None:
+    """Where a wrapped controller's law and options sit, or None for a continuous one."""
     options = digital_options(controller)
     if options is None:
         return None
@@ -181,7 +181,7 @@ def law_of(controller: Controller, nu: int) -> tuple[RealityLayout, DigitalContr
         options["law_params"], options["law_state"], nu, len(options["sensors"]["position_noise"]),
         options["sensors"]["delay"],
     )  # fmt: skip
-    return layout, DigitalControl(options["sample_period"], options["computation_delay"])
+    return layout
 
 
 def check_step(controller: Controller, dt: float) -> None:

@@ -28,13 +28,20 @@ VELOCITY = ("measured", "estimated")
 estimate from the measured positions by a low-pass differentiator (docs/design.md)."""
 
 
-def _per_actuator(value: Any, nu: int, label: str, allow_zero: bool) -> np.ndarray:
-    """``value`` (a number for every actuator, or one per actuator) as ``nu`` floats."""
-    arr = np.asarray(value, dtype=float) if value is not None else np.full(nu, np.inf)
+def _per_component(value: Any, size: int, label: str, what: str) -> np.ndarray:
+    """``value`` (one number for every component, or one per component) as ``size`` floats."""
+    arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
-        arr = np.full(nu, float(arr))
-    if arr.shape != (nu,):
-        raise ValueError(f"{label}: needs one value per actuator ({nu}), got {np.shape(value)}")
+        arr = np.full(size, float(arr))
+    if arr.shape != (size,):
+        raise ValueError(f"{label}: needs one value per {what} ({size}), got {np.shape(value)}")
+    return arr
+
+
+def _per_actuator(value: Any, nu: int, label: str, allow_zero: bool) -> np.ndarray:
+    """``value`` (a number for every actuator, or one per actuator; None: inf) as ``nu``
+    floats."""
+    arr = _per_component(np.inf if value is None else value, nu, label, "actuator")
     if np.any(np.isnan(arr)):
         raise ValueError(f"{label}: {arr.tolist()} is not a number")
     if np.any(arr < 0) or (not allow_zero and np.any(arr == 0)):
@@ -198,14 +205,7 @@ class Sensors:
             "velocity_step",
         ):
             label = f"sensors.{name}"
-            value = getattr(self, name)
-            arr = np.asarray(value, dtype=float)
-            if arr.ndim == 0:
-                arr = np.full(n, float(arr))
-            if arr.shape != (n,):
-                raise ValueError(
-                    f"{label}: needs one value per coordinate ({n}), got {np.shape(value)}"
-                )
+            arr = _per_component(getattr(self, name), n, label, "coordinate")
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{label}: must be finite, got {arr.tolist()}")
             if "bias" not in name and np.any(arr < 0):

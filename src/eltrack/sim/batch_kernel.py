@@ -417,6 +417,25 @@ def run_batch(
     steps = np.int64(n_steps)
     stride64 = np.int64(stride)
 
+    def run_slice(a: int, b: int) -> None:
+        # Row slices of C-contiguous arrays are C-contiguous: every slice has the argument
+        # types of the first call, and an empty one compiles the kernel without a step.
+        kernel(
+            P[a:b],
+            R[a:b],
+            C[a:b],
+            Y0[a:b],
+            steps,
+            float(dt),
+            stride64,
+            float(t_late),
+            rec_y[a:b],
+            rec_aux[a:b],
+            acc[a:b],
+            out_i[a:b],
+            out_f[a:b],
+        )
+
     compile_s = 0.0
     if loop.compiled and not kernel.signatures:
         start = _time.perf_counter()
@@ -443,32 +462,9 @@ def run_batch(
             np.empty((1, loop.layout.size)),
             new_accumulators(nu, loop.layout.n),
         )
-        compile_s = _time.perf_counter() - start
-
-    def run_slice(a: int, b: int) -> None:
-        # Row slices of C-contiguous arrays are C-contiguous: every slice has the argument
-        # types of the first call, and an empty one compiles the kernel without a step.
-        kernel(
-            P[a:b],
-            R[a:b],
-            C[a:b],
-            Y0[a:b],
-            steps,
-            float(dt),
-            stride64,
-            float(t_late),
-            rec_y[a:b],
-            rec_aux[a:b],
-            acc[a:b],
-            out_i[a:b],
-            out_f[a:b],
-        )
-
-    if loop.compiled and not kernel.signatures:
-        start = _time.perf_counter()
         with compiling(kernel):
             run_slice(0, 0)
-        compile_s += _time.perf_counter() - start
+        compile_s = _time.perf_counter() - start
     start = _time.perf_counter()
     if threads <= 1:
         run_slice(0, runs)

@@ -35,6 +35,7 @@ from ..references import Reference
 from ..status import NONFINITE_CONTROL, NONFINITE_PLANT, NONFINITE_STATE, OK
 from .accumulators import accumulate
 from .digital_loop import build_digital_driver
+from .faults import first_nonfinite
 from .record import AuxLayout
 from .rk4 import make_rk4_step, rk4_step_template
 
@@ -151,7 +152,7 @@ def build_closed_loop(
         controller.state_size,
         controller.work_size,
         bool(compiled),
-        None if digital is None else digital[0],
+        digital,
     )
 
 
@@ -199,6 +200,7 @@ N = NU = NX = NY = O_REF = O_OUT = OUT_SIZE = O_P = O_U = O_Z1 = O_MON = FAULT =
 plant_rhs = plant_output = plant_actuator = reference_kernel = controller_kernel = UNBOUND
 controller_monitor = UNBOUND
 rhs = sample = step = keep_last = borrow_fn = accumulate_fn = plant_state = stack_x = UNBOUND
+nonfinite_at = UNBOUND
 
 
 def _plant_state_copy_template(y):
@@ -237,29 +239,19 @@ def _rhs_template(t, y, ydot, args):
         return status
     # A force that is not finite stops the run at the stage that made it: fed on, it shows up
     # as another fault (through the rate of eq. (18), an infinite Ĉ2 that the next stage's
-    # inverse calls singular). A branch-free test first; the value is looked up only then.
-    bad = False
-    for i in range(N):
-        bad |= not np.isfinite(tau[i])
-    if bad:
-        for i in range(N):
-            if not np.isfinite(tau[i]):
-                aux[FAULT] = tau[i]
-                break
+    # inverse calls singular).
+    i = nonfinite_at(tau, N)
+    if i >= 0:
+        aux[FAULT] = tau[i]
         return NONFINITE_CONTROL
     plant_rhs(t, x, tau, P, ydot[0:NX])
     # At a finite state and force, a plant rate that is not finite is the plant's: one of its
     # functions gave it (stopped here, it is not fed on to show up as the next stage's force).
     # The stage's time and plant state go to the scratch's tail, for the stop's message
-    # (Plant.explain_nonfinite); the same branch-free test first.
-    bad = False
-    for i in range(NX):
-        bad |= not np.isfinite(ydot[i])
-    if bad:
-        for i in range(NX):
-            if not np.isfinite(ydot[i]):
-                aux[FAULT] = ydot[i]
-                break
+    # (Plant.explain_nonfinite).
+    i = nonfinite_at(ydot, NX)
+    if i >= 0:
+        aux[FAULT] = ydot[i]
         scratch[O_STAGE] = t
         for i in range(NX):
             scratch[O_STAGE + 1 + i] = x[i]
@@ -350,17 +342,10 @@ def _advance_template(
             return OK, k + 1
         status = step(t, y, dt, k1, args, work, y_new)
         if status == 0:
-            # A branch-free test first (it vectorizes); the offending entry is looked up
-            # only when there is one.
-            bad = False
-            for i in range(NY):
-                bad |= not np.isfinite(y_new[i])
-            if bad:
+            i = nonfinite_at(y_new, NY)
+            if i >= 0:
                 status = NONFINITE_STATE
-                for i in range(NY):
-                    if not np.isfinite(y_new[i]):
-                        aux[FAULT] = y_new[i]
-                        break
+                aux[FAULT] = y_new[i]
         if status != 0:
             fault = aux[FAULT]
             keep_last(k, dt, y, args, work, rec_y, rec_aux, record_every)
@@ -433,6 +418,7 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled, reality=None):
         O_STAGE=stage,
         borrow_fn=borrow if compiled else _identity,
         accumulate_fn=accumulate if compiled else accumulate.py_func,
+        nonfinite_at=first_nonfinite if compiled else first_nonfinite.py_func,
     )
     if compiled:
         cache = cacheable(kernels)

@@ -40,6 +40,7 @@ from ..reality.noise import gaussian
 from ..reality.options import RealityLayout
 from ..status import NONFINITE_PLANT, NONFINITE_STATE, OK
 from .accumulators import accumulate
+from .faults import first_nonfinite
 from .law_step import law_step_template
 from .record import AuxLayout
 from .rk4 import make_rk4_step, rk4_step_template
@@ -57,7 +58,7 @@ Q_SENSORS = Q_PHI = Q_GAMMA = SLOTS = UNBOUND
 Y_HELD = Y_NEXT = Y_APPLIED = Y_FILTER = Y_RING = UNBOUND
 plant_rhs = plant_output = plant_actuator = plant_actuation = reference_kernel = UNBOUND
 law_step = rhs = step = record_fn = borrow_fn = accumulate_fn = UNBOUND
-sample_step = sample_record = measure = UNBOUND
+sample_step = sample_record = measure = nonfinite_at = UNBOUND
 
 
 class DigitalScratch:
@@ -81,14 +82,9 @@ def _digital_rhs_template(t, y, ydot, args):
     tau = scratch[O_GEN : O_GEN + N]
     plant_actuation(x, y[Y_APPLIED : Y_APPLIED + NU], P, tau)
     plant_rhs(t, x, tau, P, ydot[0:NX])
-    bad = False
-    for i in range(NX):
-        bad |= not np.isfinite(ydot[i])
-    if bad:
-        for i in range(NX):
-            if not np.isfinite(ydot[i]):
-                aux[FAULT] = ydot[i]
-                break
+    i = nonfinite_at(ydot, NX)
+    if i >= 0:
+        aux[FAULT] = ydot[i]
         scratch[O_STAGE] = t
         for i in range(NX):
             scratch[O_STAGE + 1 + i] = x[i]
@@ -282,15 +278,10 @@ def _digital_advance_template(
             return OK, k + 1
         status = step(t, y, dt, k1, args, work, y_new)
         if status == 0:
-            bad = False
-            for i in range(NY):
-                bad |= not np.isfinite(y_new[i])
-            if bad:
+            i = nonfinite_at(y_new, NY)
+            if i >= 0:
                 status = NONFINITE_STATE
-                for i in range(NY):
-                    if not np.isfinite(y_new[i]):
-                        aux[FAULT] = y_new[i]
-                        break
+                aux[FAULT] = y_new[i]
         if status != 0:
             if k % record_every != 0:
                 record_fn(rec_y, rec_aux, k // record_every + 1, y, aux)
@@ -389,6 +380,7 @@ def build_digital_driver(
         cache = cacheable(tuple(kernels.values()))
         space["borrow_fn"] = borrow
         space["accumulate_fn"] = accumulate
+        space["nonfinite_at"] = first_nonfinite
         space["law_step"] = njit(inline="always")(specialize(law_step_template, law_space))
         space["gaussian"] = gaussian
         space["measure"] = njit(inline="always")(specialize(_measure_template, space))
@@ -402,6 +394,7 @@ def build_digital_driver(
     else:
         space["borrow_fn"] = lambda a: a
         space["accumulate_fn"] = accumulate.py_func
+        space["nonfinite_at"] = first_nonfinite.py_func
         space["law_step"] = specialize(law_step_template, law_space)
         space["gaussian"] = gaussian.py_func
         space["measure"] = specialize(_measure_template, space)
