@@ -10,6 +10,7 @@ eltrack's, so every layer can.
 from __future__ import annotations
 
 __all__ = [
+    "INTERNAL_DYNAMICS",
     "INTERRUPTED",
     "LOOP_GAIN",
     "MODEL_RAISED",
@@ -52,6 +53,12 @@ the closed loop stops where the plant's rate is not finite, and
 :meth:`eltrack.plants.base.Plant.explain_nonfinite` names the function (else the stop is
 :data:`NONFINITE_STATE`)."""
 
+INTERNAL_DYNAMICS = 8
+"""The plant's guard found its state outside the domain its model or its output holds in (an
+underactuated vessel's hand point moving against its heading: the internal dynamics the
+output leaves free turned away, docs/underactuated.md); the plant's ``guard_text`` says
+what was measured."""
+
 STATUS_MESSAGES = {
     OK: "ok",
     SINGULAR_C2: "C2_hat singular",
@@ -61,8 +68,16 @@ STATUS_MESSAGES = {
     MODEL_RAISED: "a model raised",
     INTERRUPTED: "interrupted",
     NONFINITE_PLANT: "plant not finite",
+    INTERNAL_DYNAMICS: "internal dynamics out of bounds",
 }
 """Each code's message, as results and errors word it."""
 
-STOPS_IN_THE_LOOP = (SINGULAR_C2, LOOP_GAIN, NONFINITE_STATE, NONFINITE_CONTROL, NONFINITE_PLANT)
+STOPS_IN_THE_LOOP = (
+    SINGULAR_C2,
+    LOOP_GAIN,
+    NONFINITE_STATE,
+    NONFINITE_CONTROL,
+    NONFINITE_PLANT,
+    INTERNAL_DYNAMICS,
+)
 """The status codes the compiled loop sets: each arises at a sample or in an RK4 step."""

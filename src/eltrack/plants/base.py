@@ -13,6 +13,9 @@ Kernels (all write into their last argument):
 - ``actuator(x, tau, params, u)``: the actuator force that realizes tau (body-frame for a ship);
 - optionally ``actuation(x, u, params, tau)``: the generalized force of actuator force u (the
   map ``actuator`` inverts), which actuator limits and a held force need (:mod:`eltrack.reality`);
+- optionally ``guard(x, params) -> (outside, value)``: whether the state has left the domain
+  in which the plant's model or its output holds, and the value measured; the closed loop
+  stops there (``INTERNAL_DYNAMICS``), and ``guard_text`` says what the value is;
 - optionally the EL view in generalized coordinates, ``inertia(p, params, D)`` (flat n*n),
   ``coriolis(p, v, params, V)`` (flat n*n, damping included) and ``gravity(p, params, G)``,
   used by model-based baselines and by the property tests.
@@ -208,6 +211,11 @@ class Plant:
     native : numba dispatcher or None
         ``native(p, v, params, x)``: the native state of generalized ``(p, v)`` (``output``
         inverted), for checks along a reference (:func:`eltrack.reality.required_force`).
+    guard : numba dispatcher or None
+        ``guard(x, params) -> (bool, float)``: True when ``x`` is outside the plant's domain
+        (checked at every step's sample); None: every state is inside.
+    guard_text : str
+        What a guard's stop reports; ``{value}`` in it stands for the value measured.
     disturbance : numba dispatcher or None
         ``disturbance(t, params, d)``: a user's own ``d(t)`` of eq. (1) (the parametric part
         is not in it), evaluated only to explain a stop (:meth:`explain_nonfinite`).
@@ -237,6 +245,8 @@ class Plant:
     disturbance: Any = None
     actuation: Any = None
     native: Any = None
+    guard: Any = None
+    guard_text: str = ""
     nominal: Plant | None = None
     metadata: dict = field(default_factory=dict)
 

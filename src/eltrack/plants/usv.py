@@ -25,21 +25,28 @@ from .waves import Hull, Waves, wave_block, wave_elevation, wave_load
 __all__ = [
     "ShipCoefficients",
     "load_ship_coefficients",
+    "PARAMETERS_SIZE",
     "body_disturbance",
+    "body_rates",
     "current_at",
     "nominal_matrices",
+    "ship_matrices",
+    "ship_parameters",
     "usv_plant",
     "wave_elevation_at",
     "wave_load_at",
 ]
 
-# Offsets into the parameter vector (see ``_pack``).
+# Offsets into the parameter vector (see ``ship_parameters``).
 _MINV = 0
 _M = 9
 _MC = 18  # m11, m22, m23 as used by C(nu), scaled by the Coriolis factor
 _DL = 21  # 15 damping coefficients, sign-flipped so that D(nu) is positive, scaled
 _DIST = 36  # offset(3), sin amplitude(3), cos amplitude(3), frequency(3)
 _SIZE = 48
+PARAMETERS_SIZE = _SIZE
+"""Length of the ship's own parameter vector (:func:`ship_parameters`); a plant built on it
+(plants/usv_hand.py) appends its own block from there."""
 # With a current or waves (usv_environment_rhs), the vector goes on: at _SIZE the offset of
 # the waves' block (plants/waves.py), from _CURRENT the current's block (plants/current.py).
 _CURRENT = _SIZE + 1
@@ -165,22 +172,28 @@ def _hull(table: dict | None, mass: float) -> Hull | None:
 
 def nominal_matrices(coeffs: ShipCoefficients, nu: np.ndarray) -> tuple[np.ndarray, ...]:
     """``(M0, C0(nu), D0(nu))`` evaluated in numpy, for inspection and tests (notes §1)."""
-    M0 = coeffs.mass_matrix()
-    params = _pack(coeffs, 1.0, 1.0, 1.0, np.zeros(12))
+    return ship_matrices(ship_parameters(coeffs, 1.0, 1.0, 1.0, np.zeros(12)), nu)
+
+
+def ship_matrices(params: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``(M, C(nu), D(nu))`` of a ship parameter vector (its factors included), in numpy."""
+    params = np.asarray(params, float)
     cd = np.empty(9)
     _coriolis_damping(np.asarray(nu, float), params, cd, 1.0, 0.0)
-    C0 = cd.reshape(3, 3).copy()
+    C = cd.reshape(3, 3).copy()
     _coriolis_damping(np.asarray(nu, float), params, cd, 0.0, 1.0)
-    return M0, C0, cd.reshape(3, 3).copy()
+    return params[_M : _M + 9].reshape(3, 3).copy(), C, cd.reshape(3, 3).copy()
 
 
-def _pack(
+def ship_parameters(
     coeffs: ShipCoefficients,
     mass_factor: float,
     coriolis_factor: float,
     damping_factor: float,
     disturbance: np.ndarray,
 ) -> np.ndarray:
+    """The parameter vector of the ship's kernels: ``M^-1``, ``M``, the Coriolis and damping
+    coefficients scaled by their factors, the disturbance's 12 values (notes §1)."""
     M0 = coeffs.mass_matrix()
     M = mass_factor * M0
     params = np.zeros(_SIZE)
@@ -270,9 +283,9 @@ def _coriolis_damping_force(u, v, r, params):
 
 
 @njit(cache=True, inline="always")
-def usv_rhs(t, x, tau, params, xdot):
-    """Eq. (29) with ``tau_b = J(psi)^T tau``: kinematics and body-frame dynamics."""
-    s, c = sincos(x[2])
+def body_rates(t, x, s, c, b0, b1, b2, params, xdot):
+    """Eq. (29) under the body-frame force ``tau_b = (b0, b1, b2)``: ``eta' = J(psi) nu`` and
+    ``M nu' = tau_b + d(t) - (C(nu) + D(nu)) nu``; ``s, c`` are the heading's sine and cosine."""
     u = x[3]
     v = x[4]
     r = x[5]
@@ -281,13 +294,20 @@ def usv_rhs(t, x, tau, params, xdot):
     xdot[2] = r
     d0, d1, d2 = _disturbance(t, params)
     n0, n1, n2 = _coriolis_damping_force(u, v, r, params)
-    f0 = c * tau[0] + s * tau[1] + d0 - n0
-    f1 = -s * tau[0] + c * tau[1] + d1 - n1
-    f2 = tau[2] + d2 - n2
+    f0 = b0 + d0 - n0
+    f1 = b1 + d1 - n1
+    f2 = b2 + d2 - n2
     mi = params[_MINV : _MINV + 9]
     xdot[3] = mi[0] * f0 + mi[1] * f1 + mi[2] * f2
     xdot[4] = mi[3] * f0 + mi[4] * f1 + mi[5] * f2
     xdot[5] = mi[6] * f0 + mi[7] * f1 + mi[8] * f2
+
+
+@njit(cache=True, inline="always")
+def usv_rhs(t, x, tau, params, xdot):
+    """Eq. (29) with ``tau_b = J(psi)^T tau``: kinematics and body-frame dynamics."""
+    s, c = sincos(x[2])
+    body_rates(t, x, s, c, c * tau[0] + s * tau[1], -s * tau[0] + c * tau[1], tau[2], params, xdot)
 
 
 @njit(cache=True, inline="always")
@@ -537,7 +557,7 @@ def usv_plant(
         gravity=usv_gravity,
     )
     nominal = Plant(
-        params=_pack(coeffs, 1.0, 1.0, 1.0, np.zeros(12)),
+        params=ship_parameters(coeffs, 1.0, 1.0, 1.0, np.zeros(12)),
         metadata={
             "parameters": coeffs.name,
             "factors": [1.0, 1.0, 1.0],
@@ -545,7 +565,7 @@ def usv_plant(
         },
         **common,
     )
-    params = _pack(coeffs, mass_factor, coriolis_factor, damping_factor, dist)
+    params = ship_parameters(coeffs, mass_factor, coriolis_factor, damping_factor, dist)
     metadata: dict = {
         "parameters": coeffs.name,
         "factors": [mass_factor, coriolis_factor, damping_factor],

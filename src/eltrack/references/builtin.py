@@ -32,11 +32,34 @@ def circle_kernel(t: float, params: np.ndarray, out: np.ndarray) -> None:
     out[8] = 0.0
 
 
+@njit(cache=True, inline="always")
+def circle_path_kernel(t: float, params: np.ndarray, out: np.ndarray) -> None:
+    """The circle of :func:`circle_kernel` as a path of a point, without the heading."""
+    radius = params[0]
+    omega = params[1]
+    s, c = sincos(omega * t)
+    out[0] = params[2] + radius * c
+    out[1] = params[3] + radius * s
+    out[2] = -radius * omega * s
+    out[3] = radius * omega * c
+    out[4] = -radius * omega * omega * c
+    out[5] = -radius * omega * omega * s
+
+
+def _planar(coordinates: int) -> bool:
+    if coordinates not in (2, 3):
+        raise ValueError(
+            f"coordinates: 3 (x, y and the heading) or 2 (the path of a point), got {coordinates}"
+        )
+    return coordinates == 2
+
+
 def circle_reference(
     radius: float = 5.0,
     angular_rate: float = 0.2,
     center: tuple[float, float] = (0.0, 0.0),
     heading_offset: float = np.pi / 2,
+    coordinates: int = 3,
 ) -> Reference:
     """Planar circle with heading along the path tangent (the paper's reference).
 
@@ -50,6 +73,9 @@ def circle_reference(
         Circle center ``(c_x, c_y)``.
     heading_offset : float
         ``psi_0``; ``pi/2`` makes the heading the tangent of a counter-clockwise circle.
+    coordinates : {3, 2}
+        3: ``[x, y, psi]``; 2: ``[x, y]`` only, the path of a point such as an underactuated
+        vessel's hand position (plants/usv_hand.py), whose heading is not commanded.
     """
     c = np.asarray(center, dtype=np.float64)
     if c.shape != (2,):
@@ -59,6 +85,8 @@ def circle_reference(
         raise ValueError("circle reference: every value must be finite")
     if not radius > 0.0:
         raise ValueError(f"radius: must be positive, got {radius}")
+    if _planar(coordinates):
+        return Reference(name="circle", n=2, params=params, kernel=circle_path_kernel)
     return Reference(name="circle", n=3, params=params, kernel=circle_kernel)
 
 
@@ -157,11 +185,28 @@ def figure_eight_kernel(t: float, params: np.ndarray, out: np.ndarray) -> None:
     out[8] = (num_dot * speed2 - num * speed2_dot) / (speed2 * speed2)
 
 
+@njit(cache=True, inline="always")
+def figure_eight_path_kernel(t: float, params: np.ndarray, out: np.ndarray) -> None:
+    """The figure eight of :func:`figure_eight_kernel` as a path of a point, without heading."""
+    A = params[0]
+    B = params[1]
+    w = params[2]
+    s1, c1 = sincos(w * t)
+    s2, c2 = sincos(2.0 * w * t)
+    out[0] = params[3] + A * s1
+    out[1] = params[4] + B * s2
+    out[2] = A * w * c1
+    out[3] = 2.0 * B * w * c2
+    out[4] = -A * w * w * s1
+    out[5] = -4.0 * B * w * w * s2
+
+
 def figure_eight_reference(
     x_amplitude: float = 6.0,
     y_amplitude: float = 3.0,
     angular_rate: float = 0.1,
     center: tuple[float, float] = (0.0, 0.0),
+    coordinates: int = 3,
 ) -> Reference:
     """Planar figure-eight (a lemniscate of Gerono, stretched) with heading along the tangent.
 
@@ -178,6 +223,8 @@ def figure_eight_reference(
         w in rad/s, positive (one figure takes ``2 pi / w`` seconds).
     center : tuple of float
         ``(c_x, c_y)``.
+    coordinates : {3, 2}
+        As :func:`circle_reference`: 2 leaves the heading out.
     """
     for label, value in (
         ("x_amplitude", x_amplitude),
@@ -191,4 +238,6 @@ def figure_eight_reference(
     )
     if not np.all(np.isfinite(params)):
         raise ValueError("figure-eight reference: every value must be finite")
+    if _planar(coordinates):
+        return Reference(name="figure_eight", n=2, params=params, kernel=figure_eight_path_kernel)
     return Reference(name="figure_eight", n=3, params=params, kernel=figure_eight_kernel)

@@ -19,12 +19,14 @@ from ..plants.el import el_plant
 from ..plants.urdf import urdf_plant
 from ..plants.user import call_factory, load_user_module, user_function
 from ..plants.usv import usv_plant
+from ..plants.usv_hand import HAND_OUTPUTS, usv_hand_plant
 from ..plants.waves import Waves
 from ..references import (
     Reference,
     circle_reference,
     csv_reference,
     figure_eight_reference,
+    line_turn_reference,
     load_python_reference,
     sinusoid_reference,
 )
@@ -40,6 +42,7 @@ __all__ = [
     "Disturbance",
     "FigureEightReferenceConfig",
     "JointDisturbance",
+    "LineTurnReferenceConfig",
     "PlantConfig",
     "PythonPlantConfig",
     "PythonReferenceConfig",
@@ -47,6 +50,7 @@ __all__ = [
     "SinusoidReferenceConfig",
     "UrdfPlantConfig",
     "UsvPlantConfig",
+    "UsvUnderactuatedPlantConfig",
     "WavesConfig",
 ]
 
@@ -159,6 +163,59 @@ class UsvPlantConfig(_Section):
             current=self.current.build() if self.current is not None else None,
             waves=self.waves.build() if self.waves is not None else None,
         )
+
+
+class UsvUnderactuatedPlantConfig(_Section):
+    """CyberShip II with surge force and yaw moment only (plants/usv_hand.py; docs/
+    underactuated.md): its hand position (``output = "hand"``, two coordinates) or, as the
+    naive ablation, its pose with the law's sway force dropped (``output = "pose"``)."""
+
+    kind: Literal["usv_underactuated"] = "usv_underactuated"
+    PATH_KEYS = ("parameters",)
+    parameters: str = "cybership2"
+    output: Literal[HAND_OUTPUTS] = "hand"  # type: ignore[valid-type]
+    hand_distance: float = 0.5
+    max_drift_angle: float = Field(math.pi / 2, gt=0, le=math.pi)
+    min_speed: float = Field(0.05, ge=0)
+    mass_factor: float = Field(1.2, gt=0)
+    coriolis_factor: float = Field(1.2, ge=0)
+    damping_factor: float = Field(1.2, ge=0)
+    initial_position: list[float] = [5.0, 0.0, math.pi / 2]
+    initial_velocity: list[float] = [0.0, 0.0, 0.0]
+    disturbance: Disturbance = Disturbance()
+
+    @field_validator("initial_position", "initial_velocity")
+    @classmethod
+    def _three(cls, v: list[float]) -> list[float]:
+        if len(v) != 3:
+            raise ValueError("needs 3 entries (x, y, psi) or (u, v, r)")
+        return v
+
+    def build(self) -> Plant:
+        """The plant this section describes."""
+        d = self.disturbance
+        for name in ("offset", "sin_amplitude", "cos_amplitude", "frequency"):
+            if len(getattr(d, name)) != 3:
+                raise ScenarioError(f"plant.disturbance.{name}: needs 3 entries")
+        try:
+            return usv_hand_plant(
+                parameters=self.parameters,
+                output=self.output,
+                hand_distance=self.hand_distance,
+                max_drift_angle=self.max_drift_angle,
+                min_speed=self.min_speed,
+                mass_factor=self.mass_factor,
+                coriolis_factor=self.coriolis_factor,
+                damping_factor=self.damping_factor,
+                disturbance_offset=tuple(d.offset),
+                disturbance_sin=tuple(d.sin_amplitude),
+                disturbance_cos=tuple(d.cos_amplitude),
+                disturbance_frequency=tuple(d.frequency),
+                initial_eta=tuple(self.initial_position),
+                initial_nu=tuple(self.initial_velocity),
+            )
+        except ValueError as exc:
+            raise ScenarioError(f"plant.{exc}") from None
 
 
 class JointDisturbance(_Section):
@@ -347,12 +404,27 @@ class PythonPlantConfig(_Section):
 
 
 PlantConfig = Annotated[
-    UsvPlantConfig | Arm2PlantConfig | UrdfPlantConfig | PythonPlantConfig,
+    UsvPlantConfig
+    | UsvUnderactuatedPlantConfig
+    | Arm2PlantConfig
+    | UrdfPlantConfig
+    | PythonPlantConfig,
     Field(discriminator="kind"),
 ]
 
 
 # --- references ---------------------------------------------------------------------------
+
+
+def _planar_coordinates(plant: Plant, kind: str) -> int:
+    """3 for a plant in ``(x, y, psi)``, 2 for one that follows a point's path (a vessel's hand
+    position): a planar reference gives what the plant's coordinates are."""
+    if plant.n not in (2, 3):
+        raise ScenarioError(
+            f"reference.kind: {kind!r} is a planar path, for a plant of 2 or 3 coordinates; "
+            f"this plant has {plant.n}"
+        )
+    return plant.n
 
 
 class CircleReferenceConfig(_Section):
@@ -369,7 +441,11 @@ class CircleReferenceConfig(_Section):
         if len(self.center) != 2:
             raise ScenarioError("reference.center: needs 2 entries")
         return circle_reference(
-            self.radius, self.angular_rate, tuple(self.center), self.heading_offset
+            self.radius,
+            self.angular_rate,
+            tuple(self.center),
+            self.heading_offset,
+            coordinates=_planar_coordinates(plant, "circle"),
         )
 
 
@@ -387,7 +463,38 @@ class FigureEightReferenceConfig(_Section):
         if len(self.center) != 2:
             raise ScenarioError("reference.center: needs 2 entries")
         return figure_eight_reference(
-            self.x_amplitude, self.y_amplitude, self.angular_rate, tuple(self.center)
+            self.x_amplitude,
+            self.y_amplitude,
+            self.angular_rate,
+            tuple(self.center),
+            coordinates=_planar_coordinates(plant, "figure_eight"),
+        )
+
+
+class LineTurnReferenceConfig(_Section):
+    """A straight line of ``length`` m along ``course`` (rad) at ``speed`` (m/s) from
+    ``start``, then a circle of ``radius`` m turning ``turn`` (references/line_turn.py)."""
+
+    kind: Literal["line_turn"] = "line_turn"
+    start: list[float] = [0.0, 0.0]
+    course: float = 0.0
+    speed: float = Field(0.5, gt=0)
+    length: float = Field(10.0, gt=0)
+    radius: float = Field(5.0, gt=0)
+    turn: Literal["left", "right"] = "left"
+
+    def build(self, plant: Plant, horizon: float = 100.0) -> Reference:
+        """The reference this section describes, for ``plant`` and a run of ``horizon`` s."""
+        if len(self.start) != 2:
+            raise ScenarioError("reference.start: needs 2 entries")
+        return line_turn_reference(
+            tuple(self.start),
+            self.course,
+            self.speed,
+            self.length,
+            self.radius,
+            self.turn,
+            coordinates=_planar_coordinates(plant, "line_turn"),
         )
 
 
@@ -463,6 +570,7 @@ class CsvReferenceConfig(_Section):
 ReferenceConfig = Annotated[
     CircleReferenceConfig
     | FigureEightReferenceConfig
+    | LineTurnReferenceConfig
     | SinusoidReferenceConfig
     | PythonReferenceConfig
     | CsvReferenceConfig,

@@ -19,7 +19,7 @@ from ..controllers.base import Controller
 from ..plants.base import Plant
 from ..reality.digital import check_step
 from ..references import Reference
-from ..status import NONFINITE_PLANT
+from ..status import INTERNAL_DYNAMICS, NONFINITE_PLANT
 from .batch_kernel import BatchRun, BatchTimings, run_batch
 from .closed_loop import ClosedLoop, build_closed_loop
 from .simulate import late_window_start, plant_stop, run_loop, steps_for
@@ -165,6 +165,8 @@ def simulate_batch(
             if res.status == NONFINITE_PLANT and res.fault_stage is not None:
                 # As a single run words it (run_loop), from the stage the kernel kept.
                 res.status, res.error = plant_stop(runs[i][0], res.fault_stage)
+            elif res.status == INTERNAL_DYNAMICS:
+                res.error = runs[i][0].guard_text.format(value=res.fault_value)
             results[i] = res
         compile_s += timing.compile_s
         wall_s += timing.wall_s

@@ -32,10 +32,10 @@ from ..controllers.base import Controller
 from ..plants.base import Plant
 from ..reality.digital import law_of
 from ..references import Reference
-from ..status import NONFINITE_CONTROL, NONFINITE_PLANT, NONFINITE_STATE, OK
+from ..status import INTERNAL_DYNAMICS, NONFINITE_CONTROL, NONFINITE_PLANT, NONFINITE_STATE, OK
 from .accumulators import accumulate
 from .digital_loop import build_digital_driver
-from .faults import first_nonfinite
+from .faults import first_nonfinite, no_guard
 from .record import AuxLayout
 from .rk4 import make_rk4_step, rk4_step_template
 
@@ -138,6 +138,7 @@ def build_closed_loop(
         reference.kernel,
         controller.kernel,
         controller.monitor,
+        no_guard if plant.guard is None else plant.guard,
     )
     digital = law_of(controller, plant.actuator_size)
     if digital is not None:
@@ -198,7 +199,7 @@ def compile_driver(
 # Globals of the driver templates below, bound per composition by ``specialize``.
 N = NU = NX = NY = O_REF = O_OUT = OUT_SIZE = O_P = O_U = O_Z1 = O_MON = FAULT = O_STAGE = UNBOUND
 plant_rhs = plant_output = plant_actuator = reference_kernel = controller_kernel = UNBOUND
-controller_monitor = UNBOUND
+controller_monitor = plant_guard = UNBOUND
 rhs = sample = step = keep_last = borrow_fn = accumulate_fn = plant_state = stack_x = UNBOUND
 nonfinite_at = UNBOUND
 
@@ -261,7 +262,7 @@ def _rhs_template(t, y, ydot, args):
 
 def _sample_template(t, y, ydot, args):
     """:func:`_rhs_template` at a recorded sample, with the actuator force and the
-    controller's state monitors in ``aux``.
+    controller's state monitors in ``aux``, and the plant's guard on its state.
 
     Only samples record them, so the intermediate RK4 stages skip both (for the ship, one
     rotation fewer per stage; for the law, the norms of its estimates).
@@ -269,6 +270,10 @@ def _sample_template(t, y, ydot, args):
     status = rhs(t, y, ydot, args)
     if status == 0:
         aux = args[4]
+        outside, value = plant_guard(y[0:NX], args[0])
+        if outside:
+            aux[FAULT] = value
+            return INTERNAL_DYNAMICS
         plant_actuator(y[0:NX], aux[0:N], args[0], aux[N : N + NU])
         controller_monitor(y[NX:NY], args[2], aux[O_OUT : O_OUT + OUT_SIZE])
     return status
@@ -373,6 +378,7 @@ _KERNEL_NAMES = (
     "reference_kernel",
     "controller_kernel",
     "controller_monitor",
+    "plant_guard",
 )
 
 # The kernels the right-hand side calls (the actuator and the monitor run at samples only).

@@ -38,7 +38,7 @@ from .._jit.specialize import UNBOUND, cacheable, specialize
 from ..controllers.base import MONITORS
 from ..reality.noise import gaussian
 from ..reality.options import RealityLayout
-from ..status import NONFINITE_PLANT, NONFINITE_STATE, OK
+from ..status import INTERNAL_DYNAMICS, NONFINITE_PLANT, NONFINITE_STATE, OK
 from .accumulators import accumulate
 from .faults import first_nonfinite
 from .law_step import law_step_template
@@ -58,7 +58,7 @@ Q_SENSORS = Q_PHI = Q_GAMMA = SLOTS = UNBOUND
 Y_HELD = Y_NEXT = Y_APPLIED = Y_FILTER = Y_RING = UNBOUND
 plant_rhs = plant_output = plant_actuator = plant_actuation = reference_kernel = UNBOUND
 law_step = rhs = step = record_fn = borrow_fn = accumulate_fn = UNBOUND
-sample_step = sample_record = measure = nonfinite_at = UNBOUND
+sample_step = sample_record = measure = nonfinite_at = plant_guard = UNBOUND
 
 
 class DigitalScratch:
@@ -217,6 +217,10 @@ def _sample_record_template(t, y, k1, args):
     if status != 0:
         return status
     x = y[0:NX]
+    outside, value = plant_guard(x, P)
+    if outside:
+        aux[FAULT] = value
+        return INTERNAL_DYNAMICS
     p = aux[O_P : O_P + N]
     v = aux[O_P + N : O_P + 2 * N]
     plant_output(x, P, p, v)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["first_nonfinite"]
+__all__ = ["first_nonfinite", "no_guard"]
 
 
 @njit(inline="always")
@@ -23,3 +23,9 @@ def first_nonfinite(a, n):
             if not np.isfinite(a[i]):
                 return i
     return -1
+
+
+@njit(cache=True, inline="always")
+def no_guard(x, params):
+    """The guard of a plant that declares none: every state is inside its domain."""
+    return False, 0.0

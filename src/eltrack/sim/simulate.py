@@ -18,7 +18,14 @@ from ..interrupts import stop_requests
 from ..plants.base import Plant
 from ..reality.digital import check_step
 from ..references import Reference
-from ..status import INTERRUPTED, MODEL_RAISED, NONFINITE_PLANT, NONFINITE_STATE, OK
+from ..status import (
+    INTERNAL_DYNAMICS,
+    INTERRUPTED,
+    MODEL_RAISED,
+    NONFINITE_PLANT,
+    NONFINITE_STATE,
+    OK,
+)
 from .accumulators import new_accumulators
 from .closed_loop import ClosedLoop, build_closed_loop, compile_driver
 from .record import RawRun, record_bytes, recorded_rows, step_location
@@ -196,6 +203,8 @@ def run_loop(
     if status == NONFINITE_PLANT:
         stage = scratch[loop.stage : loop.stage + 1 + loop.nx]
         status, error = plant_stop(plant, stage)
+    elif status == INTERNAL_DYNAMICS:
+        error = plant.guard_text.format(value=fault)
     return RawRun(
         time=times,
         y=rec_y[:n_valid],
