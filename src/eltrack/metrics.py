@@ -23,6 +23,7 @@ import xarray as xr
 
 from .atomic import atomic_path
 from .controllers.base import MONITORS
+from .internal_dynamics import has_internal_dynamics, internal_metrics
 from .result import component_units
 from .sim.accumulators import (
     ACC_HAS_PREV,
@@ -299,7 +300,9 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
     whose variables were changed still gives its run's metrics. The per-unit RMS of z1
     (:func:`metric_names`) follow ``rms_z1``, grouped by the units of ``z1``'s components;
     a result file of an eltrack whose accumulators had no per-coordinate sums gets them
-    from its recorded ``z1`` (:func:`rms_z1_by_unit`).
+    from its recorded ``z1`` (:func:`rms_z1_by_unit`). A vessel steered by a point of it gets
+    the numbers of its free heading and sway from its recorded samples
+    (:func:`eltrack.internal_dynamics.internal_metrics`).
 
     Raises
     ------
@@ -340,6 +343,9 @@ def compute_metrics(ds: xr.Dataset) -> dict[str, Any]:
         at = list(metrics).index("rms_z1") + 1
         items = list(metrics.items())
         metrics = dict([*items[:at], *rms_z1_by_unit(ds).items(), *items[at:]])
+    if has_internal_dynamics(ds) and ds.sizes.get("time", 0):
+        # The one group read from the recorded samples: the kernel keeps no sums of them.
+        metrics.update(internal_metrics(ds))
     metrics["status"] = str(attrs["status"])
     metrics["n_steps"] = int(attrs["n_steps"])
     metrics["sim_wall_s"] = float(attrs["sim_wall_s"])

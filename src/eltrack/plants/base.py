@@ -216,6 +216,9 @@ class Plant:
         (checked at every step's sample); None: every state is inside.
     guard_text : str
         What a guard's stop reports; ``{value}`` in it stands for the value measured.
+    min_reference_speed : float
+        The least speed (m/s, of the first two coordinates) a reference must keep for this
+        plant's output (0: none); :func:`eltrack.reality.check_forward_speed` checks it.
     disturbance : numba dispatcher or None
         ``disturbance(t, params, d)``: a user's own ``d(t)`` of eq. (1) (the parametric part
         is not in it), evaluated only to explain a stop (:meth:`explain_nonfinite`).
@@ -247,6 +250,7 @@ class Plant:
     native: Any = None
     guard: Any = None
     guard_text: str = ""
+    min_reference_speed: float = 0.0
     nominal: Plant | None = None
     metadata: dict = field(default_factory=dict)
 

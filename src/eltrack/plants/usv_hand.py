@@ -349,6 +349,7 @@ def usv_hand_plant(
                 "backwards and its heading no longer follows the path (a reference that "
                 "reverses, stops or turns too fast for it; docs/underactuated.md)"
             ),
+            min_reference_speed=min_speed,
             coordinates=("x_h", "y_h"),
             coordinate_units=("m", "m"),
             nominal_inverse_inertia=np.eye(2) / M0[0, 0],

@@ -10,11 +10,12 @@ from __future__ import annotations
 import tomllib
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import xarray as xr
 
+from ..internal_dynamics import has_internal_dynamics
 from ..result import component_units
 from .base import (
     label,
@@ -26,6 +27,7 @@ from .base import (
     thin,
     units_text,
 )
+from .vessel import draw_hulls, plot_internal_dynamics
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -35,6 +37,7 @@ __all__ = [
     "estimate_units",
     "plot_C_hat",
     "plot_control",
+    "plot_internal_dynamics",
     "plot_lambda",
     "plot_positions",
     "plot_tracking_error",
@@ -106,8 +109,9 @@ def estimate_units(ds: xr.Dataset) -> dict[str, str]:
 def plot_trajectory(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     """Fig. 1: the path in the plane of the first two coordinates, with the reference.
 
-    For a ship that is the x-y plane; for an arm, the first two joint angles; for a plant
-    with one coordinate, the plane of that coordinate and its rate (a phase portrait).
+    For a ship that is the x-y plane, with the hull drawn at intervals; for an arm, the first
+    two joint angles; for a plant with one coordinate, the plane of that coordinate and its
+    rate (a phase portrait).
     """
     fig, ax = subplots(figsize=(5.5, 5.0), constrained_layout=True)
     c0 = str(ds.coord.values[0])
@@ -123,6 +127,10 @@ def plot_trajectory(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
         rate = component_units(ds.v, 1)[0]
         labels = (label(c0, units[0]), label(f"d{c0}/dt", rate))
     ax.plot(xd, yd, "--", color="0.3", lw=1.5, label="reference")
+    if "eta" in ds and units[:2] == ["m", "m"]:
+        # A vessel: its hull at intervals, so the heading shows (for a law on its hand
+        # position the heading is nowhere else in the figure).
+        draw_hulls(ax, ds)
     ax.plot(x, y, color="C0", lw=1.2, label="actual")
     ax.plot(x[0], y[0], "o", color="C3", label="start")
     ax.set_xlabel(labels[0])
@@ -153,6 +161,35 @@ def _rows(ds: xr.Dataset, actual: str, desired: str | None, title: str, rate: bo
     return fig, axes
 
 
+def _hand_velocities(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
+    coords = [str(c) for c in ds.coord.values]
+    comps = [str(c) for c in ds.nu_component.values]
+    rows = max(len(coords), len(comps))
+    fig, axes = subplots(
+        rows, 2, figsize=(10, 1.9 * rows + 0.6), sharex=True, constrained_layout=True
+    )
+    v_units = component_units(ds.v, len(coords))
+    nu_units = component_units(ds.nu, len(comps))
+    for i in range(rows):
+        ax = axes[i, 0]
+        if i < len(coords):
+            c = coords[i]
+            ax.plot(ds.time, ds.p_d_dot.sel(coord=c), "--", color="0.3", label="reference")
+            ax.plot(ds.time, ds.v.sel(coord=c), color="C0", lw=1.0, label="actual")
+            ax.set_ylabel(label(f"d{c}/dt", v_units[i]))
+        else:
+            ax.set_axis_off()
+        if i < len(comps):
+            axes[i, 1].plot(ds.time, ds.nu.isel(nu_component=i), color="C1", lw=1.0)
+            axes[i, 1].set_ylabel(label(comps[i], nu_units[i]))
+    axes[0, 0].set_title("Earth-frame velocity (controller coordinates)")
+    axes[0, 1].set_title("Body-frame velocity (free)")
+    legend_outside(axes[0, 0])
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    return fig, axes
+
+
 def plot_positions(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     """Fig. 2: each generalized coordinate and its reference."""
     return _rows(ds, "p", "p_d", "Position responses")
@@ -162,6 +199,9 @@ def plot_velocities(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     """Fig. 3: generalized velocities and the reference rate; the ship's body velocities too."""
     if "nu" not in ds:
         return _rows(ds, "v", "p_d_dot", "Velocity responses", rate=True)
+    if ds.sizes["coord"] != 3:
+        # A vessel steered by a point of it: no body-frame velocity is commanded.
+        return _hand_velocities(ds)
     comps = [str(c) for c in ds.nu_component.values]
     coords = [str(c) for c in ds.coord.values]
     fig, axes = subplots(
@@ -352,7 +392,7 @@ def plot_tracking_error(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     return fig, np.array([ax])
 
 
-PAPER_FIGURES: dict[str, tuple[Callable, tuple[str, ...]]] = {
+PAPER_FIGURES: dict[str, tuple[Callable, tuple[Any, ...]]] = {
     "fig1_trajectory": (plot_trajectory, ()),
     "fig2_position": (plot_positions, ()),
     "fig3_velocity": (plot_velocities, ()),
@@ -361,6 +401,7 @@ PAPER_FIGURES: dict[str, tuple[Callable, tuple[str, ...]]] = {
     "fig6_lambda": (plot_lambda, ("lambda_tau", "lambda_d")),
     "fig7_weight_norm": (plot_weight_norm, ("W_hat",)),
     "fig8_tracking_error": (plot_tracking_error, ()),
+    "fig9_internal_dynamics": (plot_internal_dynamics, (has_internal_dynamics,)),
 }
 """Each figure's drawing function and the variables it needs, by file name."""
 
@@ -385,7 +426,8 @@ def save_paper_figures(
         if names is not None and name not in names:
             continue
         # Two samples at least: a run that stopped at t = 0 has a point, not a curve.
-        if all(v in ds for v in needs) and ds.sizes.get("time", 0) > 1:
+        # A need is a variable's name or a test of the result.
+        if all(v(ds) if callable(v) else v in ds for v in needs) and ds.sizes.get("time", 0) > 1:
             fig, _ = fn(ds)
             note = stop_note(ds)
             if note is not None:

@@ -9,7 +9,13 @@ compiled kernel. :func:`digital_controller` wraps a controller with them; the si
 from __future__ import annotations
 
 from .digital import DIGITAL, check_step, digital_controller, digital_options, law_of
-from .feasibility import Feasibility, FeasibilityWarning, check_reference, required_force
+from .feasibility import (
+    Feasibility,
+    FeasibilityWarning,
+    check_forward_speed,
+    check_reference,
+    required_force,
+)
 from .options import ANTI_WINDUP, VELOCITY, Actuators, DigitalControl, RealityLayout, Sensors
 
 __all__ = [
@@ -22,6 +28,7 @@ __all__ = [
     "RealityLayout",
     "Sensors",
     "VELOCITY",
+    "check_forward_speed",
     "check_reference",
     "check_step",
     "digital_controller",

@@ -10,6 +10,7 @@ needs about 9.4 N of surge and 8.1 N of sway on CyberShip II, whose thrusters gi
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -18,7 +19,13 @@ import numpy as np
 from ..plants.base import Plant
 from ..references import Reference
 
-__all__ = ["Feasibility", "FeasibilityWarning", "check_reference", "required_force"]
+__all__ = [
+    "Feasibility",
+    "FeasibilityWarning",
+    "check_forward_speed",
+    "check_reference",
+    "required_force",
+]
 
 
 class FeasibilityWarning(UserWarning):
@@ -134,3 +141,49 @@ def check_reference(
         actuators=tuple(plant.actuators),
         units=tuple(plant.actuator_units),
     )
+
+
+def check_forward_speed(
+    plant: Plant, reference: Reference, horizon: float, samples: int = 2001
+) -> str | None:
+    """For a plant whose output needs a moving reference (``plant.min_reference_speed``), the
+    reference's speed over ``[0, horizon]``.
+
+    An underactuated vessel steered by its hand position (plants/usv_hand.py) keeps its heading
+    stable only while it moves forward (docs/underactuated.md): a reference that never moves
+    is refused; one that slows below the speed somewhere is warned of
+    (:class:`FeasibilityWarning`), since the plant's guard will likely stop the run there.
+
+    Returns
+    -------
+    str or None
+        The warning's text, or None when the speed stays above the plant's least speed (and
+        for a plant without one).
+
+    Raises
+    ------
+    ValueError
+        The reference's speed stays below the plant's least speed over the whole run.
+    """
+    least = plant.min_reference_speed
+    if not least > 0.0:
+        return None
+    times = np.linspace(0.0, float(horizon), int(samples))
+    speed = np.linalg.norm(reference.sample(times)[:, 1, :2], axis=1)
+    slow = np.flatnonzero(speed < least)
+    if len(slow) == len(times):
+        raise ValueError(
+            f"reference: its speed stays below {least:g} m/s over the run (at most "
+            f"{speed.max():.3g} m/s); the {plant.name} plant's output needs one that moves "
+            "forward (its heading is free and stays stable only under way: "
+            "docs/underactuated.md)"
+        )
+    if len(slow) == 0:
+        return None
+    text = (
+        f"the reference slows to {speed[slow].min():.3g} m/s (below {least:g} m/s) from "
+        f"t = {times[slow[0]]:.4g} s: the {plant.name} plant's heading needs forward speed, "
+        "expect its guard to stop the run there (docs/underactuated.md)"
+    )
+    warnings.warn(FeasibilityWarning(text), stacklevel=2)
+    return text

@@ -35,7 +35,7 @@ from ..controllers.registry import (
     controller_kinds,
 )
 from ..plants.base import Plant
-from ..reality import check_step
+from ..reality import check_forward_speed, check_step
 from ..references import Reference
 from ..sim.record import record_bytes
 from ..sim.simulate import MAX_RECORD_BYTES, steps_for
@@ -182,6 +182,7 @@ class Scenario(ConfigSection):
                 f"reference: has {reference.n} coordinates, the plant has {plant.n}"
             )
         try:
+            check_forward_speed(plant, reference, self.simulation.horizon)
             controller = realize(controller, plant, self.digital, self.actuators, self.sensors)
             check_step(controller, self.simulation.dt)
         except ValueError as exc:
