@@ -263,8 +263,13 @@ def usv_hand_plant(
     min_speed : float
         The hand point's speed (m/s) below which the guard does not look (at rest its course
         is not defined).
-    mass_factor, coriolis_factor, damping_factor, disturbance_*, initial_eta, initial_nu
-        As :func:`eltrack.plants.usv.usv_plant`: the true plant and its disturbance.
+    initial_eta : tuple
+        ``(x, y, psi)`` at t = 0; with ``output = "hand"``, ``(x, y)`` is the hand point's
+        position (the body origin starts ``eps`` behind it), so a change of ``eps`` keeps the
+        start.
+    mass_factor, coriolis_factor, damping_factor, disturbance_*, initial_nu
+        As :func:`eltrack.plants.usv.usv_plant`: the true plant, its disturbance, the initial
+        body velocity.
     """
     if output not in HAND_OUTPUTS:
         raise ValueError(f"output: {output!r} is not one of {', '.join(HAND_OUTPUTS)}")
@@ -297,6 +302,9 @@ def usv_hand_plant(
             raise ValueError(f"{label}: must be three finite numbers, got {value}")
     dist = np.concatenate([np.asarray(values[k], float) for k in list(values)[2:]])
     x0 = np.concatenate([np.asarray(initial_eta, float), np.asarray(initial_nu, float)])
+    if output == "hand":
+        # The hand point's own start: the body origin is eps behind it along the heading.
+        x0[:2] -= eps * np.array([math.cos(x0[2]), math.sin(x0[2])])
     limits = coeffs.actuator_limits
     common: dict = dict(
         initial_state=x0,

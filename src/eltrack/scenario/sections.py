@@ -168,7 +168,9 @@ class UsvPlantConfig(_Section):
 class UsvUnderactuatedPlantConfig(_Section):
     """CyberShip II with surge force and yaw moment only (plants/usv_hand.py; docs/
     underactuated.md): its hand position (``output = "hand"``, two coordinates) or, as the
-    naive ablation, its pose with the law's sway force dropped (``output = "pose"``)."""
+    naive ablation, its pose with the law's sway force dropped (``output = "pose"``).
+    With ``output = "hand"``, ``initial_position`` is the hand point's ``(x, y)`` and the
+    heading."""
 
     kind: Literal["usv_underactuated"] = "usv_underactuated"
     PATH_KEYS = ("parameters",)
