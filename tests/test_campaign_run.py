@@ -28,7 +28,7 @@ from eltrack.campaign import (
 from eltrack.cli import app
 from eltrack.experiment import run_scenario
 from eltrack.metrics import METRIC_NAMES, compute_metrics
-from eltrack.plots import PAPER_FIGURES
+from eltrack.plots import PAPER_FIGURES, figures_for
 from eltrack.status import OK
 
 
@@ -83,7 +83,10 @@ def test_results_do_not_depend_on_workers_or_chunks(tmp_path, client):
     assert "| rms_z1 | 10 |" in (out / "summary.md").read_text()
     # The replay's files went out as one task each: every figure and the data file are there.
     written = {p.name for p in (out / "worst_run").iterdir()}
-    expected = {f"{name}.{fmt}" for name in PAPER_FIGURES for fmt in ("png", "svg")}
+    with xr.open_dataset(out / "worst_run" / "results.nc") as replayed:
+        names = figures_for(replayed)
+    assert "fig1_trajectory" in names
+    expected = {f"{name}.{fmt}" for name in names for fmt in ("png", "svg")}
     assert expected | {"results.nc", "metrics.json"} <= written
 
 
@@ -97,8 +100,10 @@ def test_the_report_replays_the_worst_run_once_for_all_its_files(tmp_path, clien
     assert names.count("write_run") == 1 and names.count("thin") == 1
     assert names.count("write_replay_figure") == len(PAPER_FIGURES)
     worst = tmp_path / "out" / "worst_run"
+    with xr.open_dataset(worst / "results.nc") as replayed:
+        drawn = figures_for(replayed)
     assert {p.name for p in worst.iterdir()} == {"results.nc", "metrics.json"} | {
-        f"{name}.{fmt}" for name in PAPER_FIGURES for fmt in ("png", "svg")
+        f"{name}.{fmt}" for name in drawn for fmt in ("png", "svg")
     }
     # The data file holds every sample of the replayed run.
     sim = campaign.scenario.simulation

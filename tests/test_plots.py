@@ -40,10 +40,12 @@ def test_with_one_coordinate_the_trajectory_is_its_phase_portrait(short_run):
 
 
 def test_figures_a_result_cannot_have_are_not_left_from_an_earlier_run(short_run, tmp_path):
-    from eltrack.plots import PAPER_FIGURES, save_paper_figures
+    from eltrack.plots import PAPER_FIGURES, figures_for, save_paper_figures
 
     save_paper_figures(short_run, tmp_path)
-    assert len(list(tmp_path.glob("fig*.png"))) == len(PAPER_FIGURES)
+    # Every figure but the internal dynamics of a vessel steered by a point of it.
+    assert figures_for(short_run) == [n for n in PAPER_FIGURES if n != "fig9_internal_dynamics"]
+    assert len(list(tmp_path.glob("fig*.png"))) == len(PAPER_FIGURES) - 1
     pid = run_scenario(
         load_scenario("paper_usv", {"simulation.horizon": 1.0, "controller.kind": "pid"})
     )
@@ -113,10 +115,12 @@ def test_fig5_draws_each_entry_on_its_own_axis_with_its_unit(short_run):
 def test_every_axis_of_every_figure_states_its_unit(short_run):
     import re
 
-    from eltrack.plots import PAPER_FIGURES
+    from eltrack.plots import PAPER_FIGURES, figures_for
 
     unit = re.compile(r"\[[^\]]+\]$")
     for name, (draw, _) in PAPER_FIGURES.items():
+        if name not in figures_for(short_run):
+            continue
         _, axes = draw(short_run)
         for ax in np.ravel(axes):
             assert unit.search(ax.get_ylabel()), (name, ax.get_ylabel())

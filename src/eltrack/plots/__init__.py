@@ -17,8 +17,10 @@ from .base import (
 from .paper import (
     PAPER_FIGURES,
     estimate_units,
+    figures_for,
     plot_C_hat,
     plot_control,
+    plot_internal_dynamics,
     plot_lambda,
     plot_positions,
     plot_tracking_error,
@@ -31,10 +33,12 @@ from .paper import (
 __all__ = [
     "PAPER_FIGURES",
     "estimate_units",
+    "figures_for",
     "label",
     "legend_outside",
     "plot_C_hat",
     "plot_control",
+    "plot_internal_dynamics",
     "plot_lambda",
     "plot_positions",
     "plot_tracking_error",

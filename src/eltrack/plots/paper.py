@@ -35,6 +35,7 @@ if TYPE_CHECKING:
 __all__ = [
     "PAPER_FIGURES",
     "estimate_units",
+    "figures_for",
     "plot_C_hat",
     "plot_control",
     "plot_internal_dynamics",
@@ -406,6 +407,21 @@ PAPER_FIGURES: dict[str, tuple[Callable, tuple[Any, ...]]] = {
 """Each figure's drawing function and the variables it needs, by file name."""
 
 
+def figures_for(ds: xr.Dataset) -> list[str]:
+    """The names of the figures of :data:`PAPER_FIGURES` that ``ds`` can have: those whose
+    variables it holds (a baseline has no Ĉ, Ŵ, λ̂) and whose tests it passes (the internal
+    dynamics of a vessel steered by a point of it), when it has two samples at least."""
+    # Two samples at least: a run that stopped at t = 0 has a point, not a curve.
+    if ds.sizes.get("time", 0) < 2:
+        return []
+    return [
+        name
+        for name, (_, needs) in PAPER_FIGURES.items()
+        # A need is a variable's name or a test of the result.
+        if all(v(ds) if callable(v) else v in ds for v in needs)
+    ]
+
+
 def save_paper_figures(
     ds: xr.Dataset, folder: str | Path, names: Sequence[str] | None = None
 ) -> list[Path]:
@@ -422,12 +438,11 @@ def save_paper_figures(
         raise ValueError(f"no such figure: {', '.join(unknown)} (see PAPER_FIGURES)")
     ds = thin(ds)
     written = []
-    for name, (fn, needs) in PAPER_FIGURES.items():
+    drawable = figures_for(ds)
+    for name, (fn, _) in PAPER_FIGURES.items():
         if names is not None and name not in names:
             continue
-        # Two samples at least: a run that stopped at t = 0 has a point, not a curve.
-        # A need is a variable's name or a test of the result.
-        if all(v(ds) if callable(v) else v in ds for v in needs) and ds.sizes.get("time", 0) > 1:
+        if name in drawable:
             fig, _ = fn(ds)
             note = stop_note(ds)
             if note is not None:
