@@ -5,7 +5,8 @@ Run: ``python examples/hand_stability_map.py [--figure docs/figures/hand_stabili
 Prints (1) the smallest stable hand-point offset eps at each speed on a straight line and on
 the paper's circle (radius 5 m), for the nominal ship, the paper's 1.2x plant and the worst
 corner of +-20 % model error; (2) the steady turn on that circle (what a run records) with the
-yaw-rate step it survives; (3) what the zero dynamics do below the straight line's boundary.
+yaw-rate step it survives; (3) one eps on that circle at every corner of the model error; (4)
+what the zero dynamics do below the straight line's boundary.
 With ``--figure``, draws the largest real part of the linearisation over (U, eps).
 """
 
@@ -17,6 +18,7 @@ import math
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
 from eltrack.plants.hand_escape import yaw_escape_epsilon, yaw_rate_margin
 from eltrack.plants.hand_stability import (
@@ -78,6 +80,25 @@ def steady_turn_table(coeffs: ShipCoefficients) -> None:
                 "≥ 5" if margin == 5.0 else f"{margin:.2f}")  # fmt: skip
             print(f"| {speed:g} | {eps:g} | {math.degrees(z.heading_offset):.1f} | "
                   f"{z.sway_speed:.3f} | {z.max_real_part:.3f} | {margin_text} |")  # fmt: skip
+
+
+def corner_table(coeffs: ShipCoefficients, speed: float = 1.0, eps: float = 0.5) -> None:
+    """Table 4: one eps on the paper's circle at every corner of +-20 % model error."""
+    along = brentq(lambda e: circle_zero_dynamics(coeffs, speed, RADIUS, e).heading_offset,
+                   1.0, 4.0)  # fmt: skip
+    print(f"\nnominal ship at {speed:g} m/s on R = {RADIUS:g} m: heading along the tangent at "
+          f"ε = {along:.2f} m")  # fmt: skip
+    print(f"\n| (f_M, f_C, f_D) at ε = {eps:g} m, U = {speed:g} m/s, R = {RADIUS:g} m | "
+          "heading from tangent (deg) | largest real part (1/s) | "
+          "yaw-rate margin (rad/s) |")  # fmt: skip
+    print("| --- | --- | --- | --- |")
+    for factors in CORNERS:
+        z = circle_zero_dynamics(coeffs, speed, RADIUS, eps, factors)
+        margin = yaw_rate_margin(coeffs, speed, eps, RADIUS, factors, tolerance=1e-2)
+        margin_text = "unstable" if margin == 0.0 else (
+            "≥ 5" if margin == 5.0 else f"{margin:.2f}")  # fmt: skip
+        print(f"| {factors} | {math.degrees(z.heading_offset):.1f} | {z.max_real_part:.3f} | "
+              f"{margin_text} |")  # fmt: skip
 
 
 def below_boundary_table(coeffs: ShipCoefficients, speed: float = 0.3) -> None:
@@ -154,6 +175,7 @@ def main() -> None:
     coeffs = load_ship_coefficients(args.parameters)
     boundary_table(coeffs)
     steady_turn_table(coeffs)
+    corner_table(coeffs)
     below_boundary_table(coeffs)
     if args.figure:
         figure(coeffs, args.figure)
