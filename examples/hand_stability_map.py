@@ -157,7 +157,7 @@ def figure(coeffs: ShipCoefficients, path: str) -> None:
         ax.set_title(title, fontsize=10)
         if radius is not None:
             ax.axvline(1.0, color="k", lw=0.6)
-            ax.text(1.03, 2.0, "the paper's 0.2 rad/s", fontsize=8, rotation=90)
+            ax.text(1.03, 0.006, "the paper's 0.2 rad/s", fontsize=8, rotation=90)
     axes[0].set_ylabel("hand-point offset ε (m)")
     fig.colorbar(mesh, ax=axes, label="largest real part of the zero dynamics (1/s), clipped")
     fig.suptitle("CyberShip II, nominal (the same for the paper's 1.2× plant). Blue: stable; "
