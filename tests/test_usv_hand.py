@@ -13,8 +13,9 @@ from eltrack import load_scenario
 from eltrack.experiment import run_scenario
 from eltrack.internal_dynamics import internal_metrics
 from eltrack.metrics import compute_metrics
+from eltrack.plants.hand_stability import pivot_point
 from eltrack.plants.usv import load_ship_coefficients
-from eltrack.plants.usv_hand import hand_point, hand_point_model, pivot_point, usv_hand_plant
+from eltrack.plants.usv_hand import hand_point, hand_point_model, usv_hand_plant
 from eltrack.reality import FeasibilityWarning
 from eltrack.references import (
     check_derivatives,
@@ -97,7 +98,7 @@ def test_hand_point_model_matches_finite_differences_of_a_run(pid_run):
 def test_the_inertia_is_isotropic_and_the_map_singular_at_the_pivot():
     coeffs = load_ship_coefficients("cybership2")
     M0 = coeffs.mass_matrix()
-    eps_p = pivot_point(M0)
+    eps_p = pivot_point(coeffs)
     assert eps_p == pytest.approx((23.8 * 0.046 - 0.0) / (23.8 + 10.0), rel=1e-12)
     assert eps_p == pytest.approx(0.0324, abs=1e-4)
     plant = usv_hand_plant(hand_distance=0.5, mass_factor=1.2)

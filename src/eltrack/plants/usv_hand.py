@@ -30,6 +30,7 @@ from numba import njit
 
 from .._jit.trig import sincos
 from .base import ACTUATOR_LIMITS, Plant, StateGroup, check_factors
+from .hand_stability import pivot_point
 from .usv import (
     PARAMETERS_SIZE,
     body_disturbance,
@@ -47,7 +48,6 @@ __all__ = [
     "HAND_OUTPUTS",
     "hand_point",
     "hand_point_model",
-    "pivot_point",
     "usv_hand_plant",
 ]
 
@@ -67,12 +67,6 @@ _SIZE = _EPS + 5
 # Nearer the pivot point than this, the yaw scale g_r ~ 1/(eps - eps_p) of (H5) amplifies
 # every error of the law's force into yaw moment (at 1 cm: 2.5 times g_r at 4 cm).
 _PIVOT_MARGIN = 0.01
-
-
-def pivot_point(M: np.ndarray) -> float:
-    """``eps_p = m23 / m22`` of an inertia ``M``: the point about which a yaw moment turns the
-    hull without moving it sideways, where the hand point's input map is singular (H4)."""
-    return float(M[1, 2] / M[1, 1])
 
 
 def _yaw_scale(M0: np.ndarray, eps: float) -> float:
@@ -277,7 +271,7 @@ def usv_hand_plant(
     M0 = coeffs.mass_matrix()
     check_factors(mass_factor, coriolis_factor=coriolis_factor, damping_factor=damping_factor)
     eps = float(hand_distance)
-    pivot = pivot_point(M0)
+    pivot = pivot_point(coeffs)
     if output == "hand" and not (math.isfinite(eps) and abs(eps - pivot) >= _PIVOT_MARGIN):
         raise ValueError(
             f"hand_distance: {hand_distance} m is within {_PIVOT_MARGIN} m of the pivot point "
