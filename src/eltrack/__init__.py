@@ -50,6 +50,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "csv_reference": (".references", "csv_reference"),
     "el_plant": (".plants.el", "el_plant"),
     "figure_eight_reference": (".references", "figure_eight_reference"),
+    "line_turn_reference": (".references", "line_turn_reference"),
     "load_campaign": (".campaign.spec", "load_campaign"),
     "load_dataset": (".result", "load_dataset"),
     "load_scenario": (".scenario", "load_scenario"),
@@ -70,6 +71,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "sliding_mode_controller": (".controllers.sliding_mode", "sliding_mode_controller"),
     "spline_reference": (".references", "spline_reference"),
     "urdf_plant": (".plants.urdf", "urdf_plant"),
+    "usv_hand_plant": (".plants.usv_hand", "usv_hand_plant"),
     "usv_plant": (".plants.usv", "usv_plant"),
     "waypoint_reference": (".references", "waypoint_reference"),
 }
@@ -99,6 +101,7 @@ __all__ = [
     "csv_reference",
     "el_plant",
     "figure_eight_reference",
+    "line_turn_reference",
     "load_campaign",
     "load_dataset",
     "load_scenario",
@@ -119,6 +122,7 @@ __all__ = [
     "sliding_mode_controller",
     "spline_reference",
     "urdf_plant",
+    "usv_hand_plant",
     "usv_plant",
     "waypoint_reference",
 ]
@@ -178,12 +182,14 @@ if TYPE_CHECKING:
     from .plants.el import model_plant as model_plant
     from .plants.urdf import urdf_plant as urdf_plant
     from .plants.usv import usv_plant as usv_plant
+    from .plants.usv_hand import usv_hand_plant as usv_hand_plant
     from .plots import save_paper_figures as save_paper_figures
     from .references import Reference as Reference
     from .references import SmoothnessWarning as SmoothnessWarning
     from .references import circle_reference as circle_reference
     from .references import csv_reference as csv_reference
     from .references import figure_eight_reference as figure_eight_reference
+    from .references import line_turn_reference as line_turn_reference
     from .references import python_reference as python_reference
     from .references import sinusoid_reference as sinusoid_reference
     from .references import spline_reference as spline_reference
