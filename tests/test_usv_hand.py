@@ -36,12 +36,24 @@ def paper_run():
     return run_scenario(load_scenario(SCENARIO))
 
 
+# A reference that moves the hand point along y and back: forward at 1 m/s at the start, at
+# rest at t = pi / (2 * 0.2) = 7.85 s, then reversing.
+REVERSING = {
+    "reference": {
+        "kind": "sinusoid",
+        "offset": [5.0, 0.0],
+        "amplitude": [0.0, 5.0],
+        "angular_frequency": [0.2, 0.2],
+    }
+}
+
+
 @pytest.fixture(scope="module")
 def pid_run():
-    """PID on the hand point, 5 s, every step recorded (for the finite differences)."""
-    sc = comparison_scenario(
-        load_scenario(SCENARIO, {"simulation.horizon": 5.0, "simulation.record_every": 1}), "pid"
-    )
+    """PID on the hand point, the first 5 s of the reversing reference (still forward), every
+    step recorded (for the finite differences)."""
+    overrides = {**REVERSING, "simulation.horizon": 5.0, "simulation.record_every": 1}
+    sc = comparison_scenario(load_scenario(SCENARIO, overrides), "pid")
     return sc, run_scenario(sc)
 
 
@@ -131,15 +143,7 @@ def test_the_paper_law_tracks_the_hand_point_on_the_circle(paper_run):
 
 
 def test_a_reversing_reference_is_warned_of_and_stops_with_the_guard():
-    overrides = {
-        "reference": {
-            "kind": "sinusoid",
-            "offset": [5.0, 0.0],
-            "amplitude": [0.0, 5.0],
-            "angular_frequency": [0.2, 0.2],
-        },
-        "simulation.horizon": 12.0,
-    }
+    overrides = {**REVERSING, "simulation.horizon": 12.0}
     sc = comparison_scenario(load_scenario(SCENARIO, overrides), "pid")
     with pytest.warns(FeasibilityWarning, match="slows to"):
         ds = run_scenario(sc)

@@ -444,7 +444,12 @@ def _build(kernels, n, nu, nx, nc, work_size, compiled, reality=None):
         # this code could round differently from a single run.
         rhs_fn = njit(cache=cache, _nrt=not own)(specialize(_rhs_template, space))
         space["rhs"] = rhs_fn
-        space["sample"] = njit(inline="always")(specialize(_sample_template, space))
+        # A call, not inlined: the driver samples at three places (each step, the re-recorded
+        # last sample, a stretch's end), and three inlined copies of the actuator and the
+        # monitors cost a second or more of every composition's compile (PID's loop 7.4 s
+        # instead of 6.3 s, the paper's 14.0 s instead of 12.7 s, from an empty cache), for no
+        # measurable speed (one call per step beside the four of the right-hand side).
+        space["sample"] = njit(cache=cache, _nrt=not own)(specialize(_sample_template, space))
         # The step and the re-recording are inlined into the driver at the numba IR level, so
         # they are compiled once, inside it, rather than as separate libraries.
         space["step"] = njit(inline="always")(specialize(rk4_step_template, space))
