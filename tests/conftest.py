@@ -28,6 +28,41 @@ ARM_LO = [-0.5, -0.5, -1.0, -1.0]
 ARM_HI = [1.5, 1.5, 1.0, 1.0]
 
 
+# The files in the order the workers take them (`--dist loadfile --no-loadscope-reorder`):
+# the longest first, as measured on a fresh clone (docs/performance.md), so that no long file
+# is left to run alone at the end while the other worker idles. xdist's own order, by the
+# number of tests, put the campaign files (few tests, Dask clusters, most of a minute each)
+# last. The files not named follow in their usual order.
+LONGEST_FIRST = (
+    "test_campaign_resume.py",
+    "test_cli.py",
+    "test_el_plants.py",
+    "test_campaign_run.py",
+    "test_usv_hand.py",
+    "test_baselines.py",
+    "test_closed_loop.py",
+    "test_references_user.py",
+    "test_results_accessor.py",
+    "test_environment.py",
+    "test_plots.py",
+    "test_readme.py",
+    "test_urdf.py",
+    "test_registry.py",
+    "test_package.py",
+    "test_compare.py",
+    "test_campaign_spec.py",
+    "test_realtime.py",
+    "test_digital.py",
+    "test_batch.py",
+    "test_sensors.py",
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 @pytest.fixture(scope="session")
 def network() -> RBFNetwork:
     return RBFNetwork.uniform_box(50, BOX_LO, BOX_HI, 3.0, 0)
