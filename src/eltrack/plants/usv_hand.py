@@ -29,13 +29,13 @@ import numpy as np
 from numba import njit
 
 from .._jit.trig import sincos
-from .base import ACTUATOR_LIMITS, Plant, StateGroup, check_factors
+from .base import ACTUATOR_LIMITS, Plant, StateGroup
 from .hand_stability import pivot_point
+from .ship_data import ship_inputs
 from .usv import (
     PARAMETERS_SIZE,
     body_disturbance,
     body_rates,
-    load_ship_coefficients,
     ship_matrices,
     ship_parameters,
     usv_coriolis,
@@ -267,9 +267,14 @@ def usv_hand_plant(
     """
     if output not in HAND_OUTPUTS:
         raise ValueError(f"output: {output!r} is not one of {', '.join(HAND_OUTPUTS)}")
-    coeffs = load_ship_coefficients(parameters)
+    coeffs, x0, dist = ship_inputs(
+        parameters,
+        (mass_factor, coriolis_factor, damping_factor),
+        (disturbance_offset, disturbance_sin, disturbance_cos, disturbance_frequency),
+        initial_eta,
+        initial_nu,
+    )
     M0 = coeffs.mass_matrix()
-    check_factors(mass_factor, coriolis_factor=coriolis_factor, damping_factor=damping_factor)
     eps = float(hand_distance)
     pivot = pivot_point(coeffs)
     if output == "hand" and not (math.isfinite(eps) and abs(eps - pivot) >= _PIVOT_MARGIN):
@@ -282,20 +287,6 @@ def usv_hand_plant(
         raise ValueError(f"max_drift_angle: must be in (0, pi] rad, got {max_drift_angle}")
     if not (math.isfinite(min_speed) and min_speed >= 0.0):
         raise ValueError(f"min_speed: must be a non-negative speed in m/s, got {min_speed}")
-    values = {
-        "initial_eta": initial_eta,
-        "initial_nu": initial_nu,
-        "disturbance_offset": disturbance_offset,
-        "disturbance_sin": disturbance_sin,
-        "disturbance_cos": disturbance_cos,
-        "disturbance_frequency": disturbance_frequency,
-    }
-    for label, value in values.items():
-        arr = np.asarray(value, float)
-        if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-            raise ValueError(f"{label}: must be three finite numbers, got {value}")
-    dist = np.concatenate([np.asarray(values[k], float) for k in list(values)[2:]])
-    x0 = np.concatenate([np.asarray(initial_eta, float), np.asarray(initial_nu, float)])
     if output == "hand":
         # The hand point's own start: the body origin is eps behind it along the heading.
         x0[:2] -= eps * np.array([math.cos(x0[2]), math.sin(x0[2])])

@@ -110,6 +110,27 @@ class WavesConfig(_Section):
         return Waves(**self.model_dump())
 
 
+def _ship_arguments(section: Any) -> dict[str, Any]:
+    """The keyword arguments a ship's plant table gives its builder (plants/usv.py and
+    plants/usv_hand.py share them): the parameter set, the factors, the disturbance, the start."""
+    d = section.disturbance
+    for name in ("offset", "sin_amplitude", "cos_amplitude", "frequency"):
+        if len(getattr(d, name)) != 3:
+            raise ScenarioError(f"plant.disturbance.{name}: needs 3 entries")
+    return {
+        "parameters": section.parameters,
+        "mass_factor": section.mass_factor,
+        "coriolis_factor": section.coriolis_factor,
+        "damping_factor": section.damping_factor,
+        "disturbance_offset": tuple(d.offset),
+        "disturbance_sin": tuple(d.sin_amplitude),
+        "disturbance_cos": tuple(d.cos_amplitude),
+        "disturbance_frequency": tuple(d.frequency),
+        "initial_eta": tuple(section.initial_position),
+        "initial_nu": tuple(section.initial_velocity),
+    }
+
+
 class UsvPlantConfig(_Section):
     """CyberShip II with uncertainty factors (notes §1), a body-frame disturbance and,
     optionally, an ocean current and waves (absent tables: none, the paper's plant)."""
@@ -145,21 +166,8 @@ class UsvPlantConfig(_Section):
 
     def build(self) -> Plant:
         """The plant this section describes."""
-        d = self.disturbance
-        for name in ("offset", "sin_amplitude", "cos_amplitude", "frequency"):
-            if len(getattr(d, name)) != 3:
-                raise ScenarioError(f"plant.disturbance.{name}: needs 3 entries")
         return usv_plant(
-            parameters=self.parameters,
-            mass_factor=self.mass_factor,
-            coriolis_factor=self.coriolis_factor,
-            damping_factor=self.damping_factor,
-            disturbance_offset=tuple(d.offset),
-            disturbance_sin=tuple(d.sin_amplitude),
-            disturbance_cos=tuple(d.cos_amplitude),
-            disturbance_frequency=tuple(d.frequency),
-            initial_eta=tuple(self.initial_position),
-            initial_nu=tuple(self.initial_velocity),
+            **_ship_arguments(self),
             current=self.current.build() if self.current is not None else None,
             waves=self.waves.build() if self.waves is not None else None,
         )
@@ -195,26 +203,13 @@ class UsvUnderactuatedPlantConfig(_Section):
 
     def build(self) -> Plant:
         """The plant this section describes."""
-        d = self.disturbance
-        for name in ("offset", "sin_amplitude", "cos_amplitude", "frequency"):
-            if len(getattr(d, name)) != 3:
-                raise ScenarioError(f"plant.disturbance.{name}: needs 3 entries")
         try:
             return usv_hand_plant(
-                parameters=self.parameters,
+                **_ship_arguments(self),
                 output=self.output,
                 hand_distance=self.hand_distance,
                 max_drift_angle=self.max_drift_angle,
                 min_speed=self.min_speed,
-                mass_factor=self.mass_factor,
-                coriolis_factor=self.coriolis_factor,
-                damping_factor=self.damping_factor,
-                disturbance_offset=tuple(d.offset),
-                disturbance_sin=tuple(d.sin_amplitude),
-                disturbance_cos=tuple(d.cos_amplitude),
-                disturbance_frequency=tuple(d.frequency),
-                initial_eta=tuple(self.initial_position),
-                initial_nu=tuple(self.initial_velocity),
             )
         except ValueError as exc:
             raise ScenarioError(f"plant.{exc}") from None
