@@ -135,10 +135,10 @@ def pivot_point(coeffs: ShipCoefficients, mass_factor: float = 1.0) -> float:
     """
     mass_factor = _finite("mass_factor", mass_factor)
     check_factors(mass_factor)
-    M = mass_factor * coeffs.mass_matrix()
-    if not M[1, 1] > 0.0:
-        raise ValueError(f"the ship {coeffs.name!r} needs a positive m22, got {M[1, 1]}")
-    return float(M[1, 2] / M[1, 1])
+    m22 = mass_factor * coeffs.mass_matrix()[1, 1]
+    if not m22 > 0.0:
+        raise ValueError(f"the ship {coeffs.name!r} needs a positive m22, got {m22}")
+    return coeffs.pivot_point()
 
 
 def _check_epsilon(epsilon: float, pivot: float) -> float:

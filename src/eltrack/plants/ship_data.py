@@ -66,6 +66,12 @@ class ShipCoefficients:
         m33 = self.I_z - self.N_rdot
         return np.array([[m11, 0.0, 0.0], [0.0, m22, m23], [0.0, m32, m33]])
 
+    def pivot_point(self) -> float:
+        """``m23 / m22`` (m ahead of the body origin): the point a yaw moment turns the hull
+        about without moving it sideways (docs/equations.md H4); a mass factor leaves it."""
+        M0 = self.mass_matrix()
+        return float(M0[1, 2] / M0[1, 1])
+
     def damping_vector(self) -> np.ndarray:
         """The 15 damping coefficients with the sign that makes ``D(nu)`` positive."""
         return -np.array([self.damping[k] for k in DAMPING_KEYS], dtype=np.float64)

@@ -30,7 +30,6 @@ from numba import njit
 
 from .._jit.trig import sincos
 from .base import ACTUATOR_LIMITS, Plant, StateGroup
-from .hand_stability import pivot_point
 from .ship_data import ship_inputs
 from .usv import (
     PARAMETERS_SIZE,
@@ -276,7 +275,7 @@ def usv_hand_plant(
     )
     M0 = coeffs.mass_matrix()
     eps = float(hand_distance)
-    pivot = pivot_point(coeffs)
+    pivot = coeffs.pivot_point()
     if output == "hand" and not (math.isfinite(eps) and abs(eps - pivot) >= _PIVOT_MARGIN):
         raise ValueError(
             f"hand_distance: {hand_distance} m is within {_PIVOT_MARGIN} m of the pivot point "
