@@ -33,8 +33,10 @@ def client():
 
 
 def _start(spec: Path, out: Path) -> subprocess.Popen:
+    # One worker: the signals reach a command and its cluster's process all the same, and the
+    # resumed run below, on two workers, takes over chunks a one-worker run wrote.
     return subprocess.Popen(
-        [*ELTRACK, "campaign", str(spec), "--out", str(out), "--workers", "2"],
+        [*ELTRACK, "campaign", str(spec), "--out", str(out), "--workers", "1"],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
