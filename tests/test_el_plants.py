@@ -579,36 +579,47 @@ def test_cli_reports_a_bad_plant_in_one_line(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+# The two forms of the same arm, compiled (module level, so that numba caches what they
+# compile into).
+@njit
+def _returned_inertia(p):
+    return np.array([[2.0 + math.cos(p[1]), 0.5], [0.5, 1.0]])
+
+
+@njit
+def _written_inertia(p, D):
+    D[0, 0] = 2.0 + math.cos(p[1])
+    D[0, 1] = 0.5
+    D[1, 0] = 0.5
+    D[1, 1] = 1.0
+
+
+@njit
+def _returned_coriolis(p, v):
+    return np.array([[0.0, -0.5 * math.sin(p[1]) * v[1]], [0.0, 0.0]])
+
+
+@njit
+def _written_coriolis(p, v, V):
+    V[:] = 0.0
+    V[0, 1] = -0.5 * math.sin(p[1]) * v[1]
+
+
+@njit
+def _returned_gravity(p):
+    return np.array([3.0 * math.cos(p[0]), 0.0])
+
+
+@njit
+def _written_gravity(p, G):
+    G[0] = 3.0 * math.cos(p[0])
+    G[1] = 0.0
+
+
 def test_inplace_form_is_the_same_plant(rng):
-    @njit
-    def inertia(p):
-        return np.array([[2.0 + math.cos(p[1]), 0.5], [0.5, 1.0]])
-
-    @njit
-    def inertia_into(p, D):
-        D[0, 0] = 2.0 + math.cos(p[1])
-        D[0, 1] = 0.5
-        D[1, 0] = 0.5
-        D[1, 1] = 1.0
-
-    @njit
-    def coriolis(p, v):
-        return np.array([[0.0, -0.5 * math.sin(p[1]) * v[1]], [0.0, 0.0]])
-
-    @njit
-    def coriolis_into(p, v, V):
-        V[:] = 0.0
-        V[0, 1] = -0.5 * math.sin(p[1]) * v[1]
-
-    @njit
-    def gravity(p):
-        return np.array([3.0 * math.cos(p[0]), 0.0])
-
-    @njit
-    def gravity_into(p, G):
-        G[0] = 3.0 * math.cos(p[0])
-        G[1] = 0.0
-
+    inertia, coriolis, gravity = _returned_inertia, _returned_coriolis, _returned_gravity
+    inertia_into, coriolis_into = _written_inertia, _written_coriolis
+    gravity_into = _written_gravity
     returned = el_plant(inertia, coriolis, gravity, [0.1, 0.2], mass_factor=1.1)
     written = el_plant(inertia_into, coriolis_into, gravity_into, [0.1, 0.2], mass_factor=1.1)
     assert (returned.metadata["form"], written.metadata["form"]) == ("return", "inplace")
@@ -691,6 +702,21 @@ def _arm_pid(plant):
     return pid_controller(2, Kp=901.0, Ki=4010.0, Kd=60.0, B=B)
 
 
+# Functions that go wrong once the arm passes 0.55 rad (module level: numba caches their runs).
+@njit
+def _inertia_3x3_later(p):
+    if p[0] > 0.55:
+        return 7.0 * np.eye(3)
+    return np.array([[0.5 + 2.0 * p[1] * p[1], 0.0], [0.0, 2.0]])
+
+
+@njit
+def _gravity_short_later(p):
+    if p[0] > 0.55:
+        return np.zeros(1)
+    return np.array([19.62 * p[1] * np.cos(p[0]), 19.62 * np.sin(p[0])])
+
+
 def test_a_compiled_model_that_goes_wrong_mid_run_stops_the_run():
     # The initial check cannot see what a compiled function returns later: an array of
     # another shape must stop the run, not be read out of bounds.
@@ -699,19 +725,7 @@ def test_a_compiled_model_that_goes_wrong_mid_run_stops_the_run():
     from eltrack.status import MODEL_RAISED, OK
 
     module = load_user_module(str(EXAMPLE))
-
-    @njit
-    def inertia_3x3_later(p):
-        if p[0] > 0.55:
-            return 7.0 * np.eye(3)
-        return np.array([[0.5 + 2.0 * p[1] * p[1], 0.0], [0.0, 2.0]])
-
-    @njit
-    def gravity_short_later(p):
-        if p[0] > 0.55:
-            return np.zeros(1)
-        return np.array([19.62 * p[1] * np.cos(p[0]), 19.62 * np.sin(p[0])])
-
+    inertia_3x3_later, gravity_short_later = _inertia_3x3_later, _gravity_short_later
     D, V, G = module.inertia_jit, module.coriolis_jit, module.gravity_jit
     cases = [
         ((inertia_3x3_later, V, G), MODEL_RAISED, "inertia returned an array of the wrong shape"),
