@@ -15,13 +15,19 @@ from eltrack.internal_dynamics import internal_metrics
 from eltrack.metrics import compute_metrics
 from eltrack.plants.hand_stability import pivot_point
 from eltrack.plants.usv import load_ship_coefficients
-from eltrack.plants.usv_hand import hand_point, hand_point_model, usv_hand_plant
-from eltrack.reality import FeasibilityWarning
+from eltrack.plants.usv_hand import (
+    HandDistanceWarning,
+    hand_point,
+    hand_point_model,
+    usv_hand_plant,
+)
+from eltrack.reality import FeasibilityWarning, check_forward_speed
 from eltrack.references import (
     check_derivatives,
     circle_reference,
     figure_eight_reference,
     line_turn_reference,
+    waypoint_reference,
 )
 from eltrack.scenario import ScenarioError
 from eltrack.status import INTERNAL_DYNAMICS
@@ -212,3 +218,38 @@ def test_the_planar_paths_are_the_first_two_coordinates(kind):
     a, b = full.sample(times), path.sample(times)
     # Two kernels compiled apart, the same expressions: a few ulps.
     np.testing.assert_allclose(b, a[:, :, :2], rtol=1e-14, atol=1e-14)
+
+
+def test_the_guard_catches_a_hull_spinning_about_a_still_hand_point():
+    plant = usv_hand_plant(hand_distance=0.5, max_yaw_rate=1.0)
+    eps = 0.5
+    # The hand point still (u = 0, v + eps r = 0) while the hull turns at 1.2 rad/s about it.
+    spinning = np.array([0.0, 0.0, 0.3, 0.0, -eps * 1.2, 1.2])
+    _, v = plant.generalized(spinning)
+    np.testing.assert_allclose(v, 0.0, atol=1e-15)
+    outside, value = plant.guard(spinning, plant.params)
+    assert outside and value == -1.2
+    assert "yaw rate reached 1.2 rad/s" in plant.guard_message(value)
+    # Under way along the heading at the circle's rate: inside.
+    assert plant.guard(np.array([0.0, 0.0, 0.3, 1.0, -0.1, 0.2]), plant.params) == (False, 0.0)
+    # Moving backwards along the heading: the drift angle, pi.
+    outside, value = plant.guard(np.array([0.0, 0.0, 0.3, -0.5, 0.0, 0.0]), plant.params)
+    assert outside and value == pytest.approx(math.pi)
+    assert "max_drift_angle" in plant.guard_message(value)
+
+
+def test_a_start_from_rest_is_not_warned_of_but_a_stop_is():
+    plant = usv_hand_plant()
+    # At rest at the first and last waypoints, moving in between: the stop at 20 s is what
+    # is warned of, not the start.
+    ref = waypoint_reference([0.0, 20.0], [[0.0, 0.0], [10.0, 0.0]])
+    with pytest.warns(FeasibilityWarning, match=r"from t = 1[89]\.\d+ s"):
+        check_forward_speed(plant, ref, 40.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert check_forward_speed(plant, ref, 15.0) is None
+
+
+def test_a_hand_point_behind_the_pivot_is_warned_of():
+    with pytest.warns(HandDistanceWarning, match="behind the pivot point"):
+        usv_hand_plant(hand_distance=-0.5)

@@ -8,6 +8,7 @@ import hashlib
 import json
 import re
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from functools import partial
@@ -74,6 +75,17 @@ def _show_version(value: bool) -> None:
         raise typer.Exit()
 
 
+def _warning_line(message: Warning | str, category: type[Warning], *_: Any) -> str:
+    # A warning of eltrack's says what it found; the file and line that raised it are not the
+    # user's business on the command line.
+    if category.__module__.startswith("eltrack."):
+        return f"warning: {message}\n"
+    return _python_warning_line(message, category, *_)
+
+
+_python_warning_line = warnings.formatwarning
+
+
 @app.callback()
 def _options(
     version: Annotated[
@@ -84,6 +96,7 @@ def _options(
     ] = False,
 ) -> None:
     """Robust adaptive NN backstepping tracking control of Euler-Lagrange systems."""
+    warnings.formatwarning = _warning_line  # type: ignore[assignment]
 
 
 def _load(source: str, overrides: dict[str, Any]) -> Scenario:

@@ -28,6 +28,7 @@ model (user plants through numpy or Pinocchio, :mod:`eltrack._jit.bridge`) stay 
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
@@ -214,8 +215,9 @@ class Plant:
     guard : numba dispatcher or None
         ``guard(x, params) -> (bool, float)``: True when ``x`` is outside the plant's domain
         (checked at every step's sample); None: every state is inside.
-    guard_text : str
-        What a guard's stop reports; ``{value}`` in it stands for the value measured.
+    guard_text : str or callable
+        What a guard's stop reports: a text in which ``{value}`` stands for the value measured,
+        or a function of the value giving the text (:meth:`guard_message`).
     min_reference_speed : float
         The least speed (m/s, of the first two coordinates) a reference must keep for this
         plant's output (0: none); :func:`eltrack.reality.check_forward_speed` checks it.
@@ -249,7 +251,7 @@ class Plant:
     actuation: Any = None
     native: Any = None
     guard: Any = None
-    guard_text: str = ""
+    guard_text: str | Callable[[float], str] = ""
     min_reference_speed: float = 0.0
     nominal: Plant | None = None
     metadata: dict = field(default_factory=dict)
@@ -282,6 +284,12 @@ class Plant:
         # Copies and pickles go through the constructor: a copy then holds the Python model
         # as the plant does, and a plant read back is checked like a new one.
         return _plant_from_fields, ({f.name: getattr(self, f.name) for f in fields(self)},)
+
+    def guard_message(self, value: float) -> str:
+        """What a stop at the plant's guard says, from the value the guard measured."""
+        if callable(self.guard_text):
+            return str(self.guard_text(value))
+        return self.guard_text.format(value=value)
 
     @property
     def state_size(self) -> int:

@@ -22,7 +22,9 @@ identically zero. Two outputs are offered:
 
 from __future__ import annotations
 
+import functools
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +47,7 @@ from .usv import (
 
 __all__ = [
     "HAND_OUTPUTS",
+    "HandDistanceWarning",
     "hand_point",
     "hand_point_model",
     "usv_hand_plant",
@@ -54,18 +57,23 @@ HAND_OUTPUTS = ("hand", "pose")
 """The outputs of the underactuated vessel: the hand position (n = 2) or the pose (n = 3)."""
 
 # The hand point's block after the ship's parameters: eps, the nominal yaw scale g_r of (H5),
-# the hand point's inertia m11 (H6), cos of the largest drift angle and the speed below which
-# the guard does not look (H9).
+# the hand point's inertia m11 (H6), cos of the largest drift angle, the speed below which
+# the drift is not looked at, and the largest yaw rate (H9).
 _EPS = PARAMETERS_SIZE
 _YAW = _EPS + 1
 _MASS = _EPS + 2
 _COS_DRIFT = _EPS + 3
 _MIN_SPEED = _EPS + 4
-_SIZE = _EPS + 5
+_MAX_YAW_RATE = _EPS + 5
+_SIZE = _EPS + 6
 
 # Nearer the pivot point than this, the yaw scale g_r ~ 1/(eps - eps_p) of (H5) amplifies
 # every error of the law's force into yaw moment (at 1 cm: 2.5 times g_r at 4 cm).
 _PIVOT_MARGIN = 0.01
+
+
+class HandDistanceWarning(UserWarning):
+    """A hand distance at which the vessel's internal dynamics cannot be stable under way."""
 
 
 def _yaw_scale(M0: np.ndarray, eps: float) -> float:
@@ -123,14 +131,34 @@ def hand_rhs(t, x, tau, params, xdot):
 
 @njit(cache=True, inline="always")
 def hand_guard(x, params):
-    """(H9): outside when the hand point, faster than the guard's least speed, moves at a drift
-    angle from the heading above the largest (``u < cos(beta_max) |w|``); returns the angle."""
+    """(H9): outside when the yaw rate exceeds the largest (the hull spinning about a hand point
+    that stands still; returns ``-|r|``), or when the hand point, faster than the least speed,
+    moves at a drift angle from the heading above the largest (``u < cos(beta_max) |w|``;
+    returns the angle)."""
     s, c, w0, w1 = _hand_frame(x, params)
+    if abs(x[5]) > params[_MAX_YAW_RATE]:
+        return True, -abs(x[5])
     speed2 = w0 * w0 + w1 * w1
     least = params[_MIN_SPEED]
     if speed2 > least * least and w0 < params[_COS_DRIFT] * np.sqrt(speed2):
         return True, math.atan2(abs(w1), w0)
     return False, 0.0
+
+
+def _guard_message(value: float, max_drift_angle: float, max_yaw_rate: float) -> str:
+    """What a stop at the guard (H9) says, from its value (a drift angle, or ``-|r|``)."""
+    if value < 0.0:
+        return (
+            f"the yaw rate reached {-value:.4g} rad/s, more than max_yaw_rate = "
+            f"{max_yaw_rate:.4g} rad/s: the hull spins about its hand point (a reference that "
+            "stops or slows leaves the heading unstable; docs/underactuated.md)"
+        )
+    return (
+        f"the hand point moves at {value:.4g} rad from the heading, more than max_drift_angle "
+        f"= {max_drift_angle:.4g} rad: the vessel slides sideways or backwards and its heading "
+        "no longer follows the path (a reference that reverses or turns too fast for it; "
+        "docs/underactuated.md)"
+    )
 
 
 @njit(cache=True)
@@ -227,6 +255,7 @@ def usv_hand_plant(
     hand_distance: float = 0.5,
     max_drift_angle: float = math.pi / 2,
     min_speed: float = 0.05,
+    max_yaw_rate: float = 1.0,
     mass_factor: float = 1.2,
     coriolis_factor: float = 1.2,
     damping_factor: float = 1.2,
@@ -254,8 +283,11 @@ def usv_hand_plant(
         The guard's bound (H9) in rad, in (0, pi]: the run stops when the hand point moves at a
         larger angle from the heading (pi: never).
     min_speed : float
-        The hand point's speed (m/s) below which the guard does not look (at rest its course
-        is not defined).
+        The hand point's speed (m/s) below which the guard does not look at the drift angle (at
+        rest its course is not defined).
+    max_yaw_rate : float
+        The guard's bound on ``|r|`` in rad/s (inf: none): a hull spinning about a hand point
+        that stands still is caught by it.
     initial_eta : tuple
         ``(x, y, psi)`` at t = 0; with ``output = "hand"``, ``(x, y)`` is the hand point's
         position (the body origin starts ``eps`` behind it), so a change of ``eps`` keeps the
@@ -286,6 +318,15 @@ def usv_hand_plant(
         raise ValueError(f"max_drift_angle: must be in (0, pi] rad, got {max_drift_angle}")
     if not (math.isfinite(min_speed) and min_speed >= 0.0):
         raise ValueError(f"min_speed: must be a non-negative speed in m/s, got {min_speed}")
+    if not max_yaw_rate > 0.0:
+        raise ValueError(f"max_yaw_rate: must be a positive rate in rad/s, got {max_yaw_rate}")
+    if output == "hand" and eps < pivot:
+        warnings.warn(
+            f"hand_distance: {eps} m is behind the pivot point {pivot:.4g} m, where the internal "
+            "dynamics are unstable under way forward (docs/underactuated.md)",
+            HandDistanceWarning,
+            stacklevel=2,
+        )
     if output == "hand":
         # The hand point's own start: the body origin is eps behind it along the heading.
         x0[:2] -= eps * np.array([math.cos(x0[2]), math.sin(x0[2])])
@@ -324,7 +365,7 @@ def usv_hand_plant(
             return ship_parameters(coeffs, *factors, d)
     else:
         yaw = _yaw_scale(M0, eps)
-        guard = [math.cos(max_drift_angle), min_speed]
+        guard = [math.cos(max_drift_angle), min_speed, max_yaw_rate]
         meta["hand_distance"] = eps
         meta["pivot_point"] = pivot
         common.update(
@@ -335,11 +376,8 @@ def usv_hand_plant(
             actuator=hand_actuator,
             actuation=hand_actuation,
             guard=hand_guard,
-            guard_text=(
-                "the hand point moves at {value:.4g} rad from the heading, more than "
-                f"max_drift_angle = {max_drift_angle:.4g} rad: the vessel slides sideways or "
-                "backwards and its heading no longer follows the path (a reference that "
-                "reverses, stops or turns too fast for it; docs/underactuated.md)"
+            guard_text=functools.partial(
+                _guard_message, max_drift_angle=max_drift_angle, max_yaw_rate=max_yaw_rate
             ),
             min_reference_speed=min_speed,
             coordinates=("x_h", "y_h"),

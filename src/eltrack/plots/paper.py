@@ -178,6 +178,10 @@ def _hand_velocities(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
             ax.plot(ds.time, ds.p_d_dot.sel(coord=c), "--", color="0.3", label="reference")
             ax.plot(ds.time, ds.v.sel(coord=c), color="C0", lw=1.0, label="actual")
             ax.set_ylabel(label(f"d{c}/dt", v_units[i]))
+            if i == len(coords) - 1:
+                # The column's last axis: the one below it is off.
+                ax.tick_params(labelbottom=True)
+                ax.set_xlabel("time [s]")
         else:
             ax.set_axis_off()
         if i < len(comps):
@@ -389,7 +393,8 @@ def plot_tracking_error(ds: xr.Dataset) -> tuple[Figure, np.ndarray]:
     ax.set_xlabel("time [s]")
     ax.set_ylabel(label("error norm", " | ".join(u for u in unit.values() if u)))
     legend_outside(ax)
-    ax.set_title("Tracking errors (norms over components of mixed units)")
+    mixed = any("," in u for u in unit.values())
+    ax.set_title("Tracking errors" + (" (norms over components of mixed units)" if mixed else ""))
     return fig, np.array([ax])
 
 

@@ -170,20 +170,23 @@ def check_forward_speed(
         return None
     times = np.linspace(0.0, float(horizon), int(samples))
     speed = np.linalg.norm(reference.sample(times)[:, 1, :2], axis=1)
-    slow = np.flatnonzero(speed < least)
-    if len(slow) == len(times):
+    moving = np.flatnonzero(speed >= least)
+    if len(moving) == 0:
         raise ValueError(
             f"reference: its speed stays below {least:g} m/s over the run (at most "
             f"{speed.max():.3g} m/s); the {plant.name} plant's output needs one that moves "
             "forward (its heading is free and stays stable only under way: "
             "docs/underactuated.md)"
         )
+    # A start from rest is the vessel's own (it starts at rest too); what follows must move.
+    slow = moving[0] + np.flatnonzero(speed[moving[0] :] < least)
     if len(slow) == 0:
         return None
     text = (
         f"the reference slows to {speed[slow].min():.3g} m/s (below {least:g} m/s) from "
         f"t = {times[slow[0]]:.4g} s: the {plant.name} plant's heading needs forward speed, "
-        "expect its guard to stop the run there (docs/underactuated.md)"
+        "expect its guard to stop the run there (max_yaw_rate, max_drift_angle; "
+        "docs/underactuated.md)"
     )
     warnings.warn(FeasibilityWarning(text), stacklevel=2)
     return text

@@ -187,6 +187,7 @@ class UsvUnderactuatedPlantConfig(_Section):
     hand_distance: float = 0.5
     max_drift_angle: float = Field(math.pi / 2, gt=0, le=math.pi)
     min_speed: float = Field(0.05, ge=0)
+    max_yaw_rate: float = Field(1.0, gt=0)
     mass_factor: float = Field(1.2, gt=0)
     coriolis_factor: float = Field(1.2, ge=0)
     damping_factor: float = Field(1.2, ge=0)
@@ -210,6 +211,7 @@ class UsvUnderactuatedPlantConfig(_Section):
                 hand_distance=self.hand_distance,
                 max_drift_angle=self.max_drift_angle,
                 min_speed=self.min_speed,
+                max_yaw_rate=self.max_yaw_rate,
             )
         except ValueError as exc:
             raise ScenarioError(f"plant.{exc}") from None

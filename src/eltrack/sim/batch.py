@@ -166,7 +166,7 @@ def simulate_batch(
                 # As a single run words it (run_loop), from the stage the kernel kept.
                 res.status, res.error = plant_stop(runs[i][0], res.fault_stage)
             elif res.status == INTERNAL_DYNAMICS:
-                res.error = runs[i][0].guard_text.format(value=res.fault_value)
+                res.error = runs[i][0].guard_message(res.fault_value)
             results[i] = res
         compile_s += timing.compile_s
         wall_s += timing.wall_s

@@ -204,7 +204,7 @@ def run_loop(
         stage = scratch[loop.stage : loop.stage + 1 + loop.nx]
         status, error = plant_stop(plant, stage)
     elif status == INTERNAL_DYNAMICS:
-        error = plant.guard_text.format(value=fault)
+        error = plant.guard_message(fault)
     return RawRun(
         time=times,
         y=rec_y[:n_valid],

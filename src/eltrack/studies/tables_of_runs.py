@@ -6,6 +6,7 @@ from collections.abc import Iterable
 
 import xarray as xr
 
+from ..internal_dynamics import INTERNAL_METRICS, has_internal_dynamics
 from ..metrics import METRIC_NAMES, metric_names, z1_units
 
 __all__ = ["actuator_names", "table_metric_names"]
@@ -23,6 +24,10 @@ def actuator_names(datasets: Iterable[xr.Dataset | None]) -> list[str]:
 
 def table_metric_names(datasets: Iterable[xr.Dataset | None]) -> tuple[str, ...]:
     """:data:`~eltrack.metrics.METRIC_NAMES` with the per-unit RMS of z1 of the first
-    result's plant (a run that stopped before its first sample has none to read)."""
+    result's plant (a run that stopped before its first sample has none to read), and the
+    internal-dynamics metrics of a vessel steered by a point of it."""
     ds = _first(datasets)
-    return METRIC_NAMES if ds is None else metric_names(z1_units(ds))
+    if ds is None:
+        return METRIC_NAMES
+    names = metric_names(z1_units(ds))
+    return (*names, *INTERNAL_METRICS) if has_internal_dynamics(ds) else names
