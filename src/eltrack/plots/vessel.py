@@ -46,8 +46,10 @@ def _outline(length: float, beam: float) -> np.ndarray:
 
 
 def draw_hulls(ax: Any, ds: xr.Dataset, count: int = 12) -> None:
-    """The hull at ``count`` evenly spaced times of the run (the first and the last included),
-    on an axis in the earth frame's metres."""
+    """The hull at the start and at up to ``count`` places evenly spaced along the track's last
+    lap (at most the length of a circle across the track's extent, so that the laps of a
+    periodic track do not stack them), two hull lengths apart at least, on an axis in the
+    earth frame's metres."""
     # Imported here, as plots.base imports Figure: a process that only simulates never
     # loads matplotlib.
     from matplotlib.patches import Polygon
@@ -57,7 +59,16 @@ def draw_hulls(ax: Any, ds: xr.Dataset, count: int = 12) -> None:
     length, beam = hull_size(ds)
     corners = _outline(length, beam)
     eta = ds.eta.values
-    for i, j in enumerate(np.linspace(0, eta.shape[0] - 1, count).round().astype(int)):
+    step = np.hypot(*np.diff(eta[:, :2], axis=0).T)
+    along = np.concatenate([[0.0], np.cumsum(np.where(np.isfinite(step), step, 0.0))])
+    # Equal distances, not equal times: a slow start or a stop does not stack the hulls.
+    extent = float(np.nanmax(np.ptp(eta[:, :2], axis=0)))
+    lap = min(along[-1], np.pi * extent)
+    places = int(np.clip(lap / (2.0 * length), 1, count))
+    spacing = lap / places
+    marks = along[-1] - spacing * np.arange(places)
+    rows = np.searchsorted(along, np.concatenate([[0.0], marks])).clip(0, len(along) - 1)
+    for i, j in enumerate(rows):
         x, y, psi = eta[j]
         if not np.all(np.isfinite(eta[j])):
             continue
@@ -70,7 +81,7 @@ def draw_hulls(ax: Any, ds: xr.Dataset, count: int = 12) -> None:
                 facecolor="C2",
                 edgecolor="C2",
                 alpha=0.35,
-                label=f"hull every {float(ds.time[-1]) / (count - 1):.3g} s" if i == 0 else None,
+                label=f"hull, every {spacing:.3g} m of the last lap" if i == 0 else None,
             )
         )
 
