@@ -110,32 +110,11 @@ class WavesConfig(_Section):
         return Waves(**self.model_dump())
 
 
-def _ship_arguments(section: Any) -> dict[str, Any]:
-    """The keyword arguments a ship's plant table gives its builder (plants/usv.py and
-    plants/usv_hand.py share them): the parameter set, the factors, the disturbance, the start."""
-    d = section.disturbance
-    for name in ("offset", "sin_amplitude", "cos_amplitude", "frequency"):
-        if len(getattr(d, name)) != 3:
-            raise ScenarioError(f"plant.disturbance.{name}: needs 3 entries")
-    return {
-        "parameters": section.parameters,
-        "mass_factor": section.mass_factor,
-        "coriolis_factor": section.coriolis_factor,
-        "damping_factor": section.damping_factor,
-        "disturbance_offset": tuple(d.offset),
-        "disturbance_sin": tuple(d.sin_amplitude),
-        "disturbance_cos": tuple(d.cos_amplitude),
-        "disturbance_frequency": tuple(d.frequency),
-        "initial_eta": tuple(section.initial_position),
-        "initial_nu": tuple(section.initial_velocity),
-    }
+class _ShipTable(_Section):
+    """What the tables of every plant built on the ship share (plants/usv.py, plants/usv_hand.py):
+    its parameter set, the true plant's factors (notes §1), its start and its disturbance."""
 
-
-class UsvPlantConfig(_Section):
-    """CyberShip II with uncertainty factors (notes §1), a body-frame disturbance and,
-    optionally, an ocean current and waves (absent tables: none, the paper's plant)."""
-
-    kind: Literal["usv"] = "usv"
+    kind: str = ""
     PATH_KEYS = ("parameters",)
     parameters: str = "cybership2"
     mass_factor: float = Field(1.2, gt=0)
@@ -144,8 +123,6 @@ class UsvPlantConfig(_Section):
     initial_position: list[float] = [5.0, 0.0, math.pi / 2]
     initial_velocity: list[float] = [0.0, 0.0, 0.0]
     disturbance: Disturbance = Disturbance()
-    current: CurrentConfig | None = None
-    waves: WavesConfig | None = None
 
     @field_validator("initial_position", "initial_velocity")
     @classmethod
@@ -153,6 +130,34 @@ class UsvPlantConfig(_Section):
         if len(v) != 3:
             raise ValueError("needs 3 entries (x, y, psi) or (u, v, r)")
         return v
+
+    def ship_arguments(self) -> dict[str, Any]:
+        """The keyword arguments these keys give the ship plant's builder."""
+        d = self.disturbance
+        for name in ("offset", "sin_amplitude", "cos_amplitude", "frequency"):
+            if len(getattr(d, name)) != 3:
+                raise ScenarioError(f"plant.disturbance.{name}: needs 3 entries")
+        return {
+            "parameters": self.parameters,
+            "mass_factor": self.mass_factor,
+            "coriolis_factor": self.coriolis_factor,
+            "damping_factor": self.damping_factor,
+            "disturbance_offset": tuple(d.offset),
+            "disturbance_sin": tuple(d.sin_amplitude),
+            "disturbance_cos": tuple(d.cos_amplitude),
+            "disturbance_frequency": tuple(d.frequency),
+            "initial_eta": tuple(self.initial_position),
+            "initial_nu": tuple(self.initial_velocity),
+        }
+
+
+class UsvPlantConfig(_ShipTable):
+    """CyberShip II with uncertainty factors (notes §1), a body-frame disturbance and,
+    optionally, an ocean current and waves (absent tables: none, the paper's plant)."""
+
+    kind: Literal["usv"] = "usv"
+    current: CurrentConfig | None = None
+    waves: WavesConfig | None = None
 
     @model_serializer(mode="wrap")
     def _without_absent(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
@@ -167,13 +172,13 @@ class UsvPlantConfig(_Section):
     def build(self) -> Plant:
         """The plant this section describes."""
         return usv_plant(
-            **_ship_arguments(self),
+            **self.ship_arguments(),
             current=self.current.build() if self.current is not None else None,
             waves=self.waves.build() if self.waves is not None else None,
         )
 
 
-class UsvUnderactuatedPlantConfig(_Section):
+class UsvUnderactuatedPlantConfig(_ShipTable):
     """CyberShip II with surge force and yaw moment only (plants/usv_hand.py; docs/
     underactuated.md): its hand position (``output = "hand"``, two coordinates) or, as the
     naive ablation, its pose with the law's sway force dropped (``output = "pose"``).
@@ -181,32 +186,17 @@ class UsvUnderactuatedPlantConfig(_Section):
     heading."""
 
     kind: Literal["usv_underactuated"] = "usv_underactuated"
-    PATH_KEYS = ("parameters",)
-    parameters: str = "cybership2"
     output: Literal[HAND_OUTPUTS] = "hand"  # type: ignore[valid-type]
     hand_distance: float = 0.5
     max_drift_angle: float = Field(math.pi / 2, gt=0, le=math.pi)
     min_speed: float = Field(0.05, ge=0)
     max_yaw_rate: float = Field(1.0, gt=0)
-    mass_factor: float = Field(1.2, gt=0)
-    coriolis_factor: float = Field(1.2, ge=0)
-    damping_factor: float = Field(1.2, ge=0)
-    initial_position: list[float] = [5.0, 0.0, math.pi / 2]
-    initial_velocity: list[float] = [0.0, 0.0, 0.0]
-    disturbance: Disturbance = Disturbance()
-
-    @field_validator("initial_position", "initial_velocity")
-    @classmethod
-    def _three(cls, v: list[float]) -> list[float]:
-        if len(v) != 3:
-            raise ValueError("needs 3 entries (x, y, psi) or (u, v, r)")
-        return v
 
     def build(self) -> Plant:
         """The plant this section describes."""
         try:
             return usv_hand_plant(
-                **_ship_arguments(self),
+                **self.ship_arguments(),
                 output=self.output,
                 hand_distance=self.hand_distance,
                 max_drift_angle=self.max_drift_angle,
