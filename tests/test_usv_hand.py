@@ -17,7 +17,6 @@ from eltrack.plants.hand_stability import pivot_point
 from eltrack.plants.usv import load_ship_coefficients
 from eltrack.plants.usv_hand import (
     HandDistanceWarning,
-    hand_point,
     hand_point_model,
     usv_hand_plant,
 )
@@ -34,6 +33,13 @@ from eltrack.status import INTERNAL_DYNAMICS
 from eltrack.studies.compare import comparison_scenario
 
 SCENARIO = "paper_usv_underactuated"
+
+
+def hand_point(eps: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(H2)-(H3) in numpy, apart from the compiled output kernel: ``p_h`` and ``p_h'``."""
+    psi, u, v, r = x[2], x[3], x[4], x[5]
+    R = np.array([[np.cos(psi), -np.sin(psi)], [np.sin(psi), np.cos(psi)]])
+    return x[:2] + eps * R[:, 0], R @ np.array([u, v + eps * r])
 
 
 @pytest.fixture(scope="module")
@@ -105,7 +111,7 @@ def test_hand_point_model_matches_finite_differences_of_a_run(pid_run):
         scale = np.abs(acc_fd[k]).max() + 1e-3
         worst = max(worst, float(np.abs(acc - acc_fd[k]).max() / scale))
         # The recorded output is the hand point of the recorded state (H2-H3).
-        p, pv = hand_point(plant, x[k])
+        p, pv = hand_point(plant.metadata["hand_distance"], x[k])
         np.testing.assert_allclose(p, ds.p.values[k], rtol=1e-13, atol=1e-13)
         np.testing.assert_allclose(pv, v[k], rtol=1e-12, atol=1e-13)
     # The difference's truncation, dt^4/30 times the sixth derivative of p_h over p_h'', and

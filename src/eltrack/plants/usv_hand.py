@@ -48,7 +48,6 @@ from .usv import (
 __all__ = [
     "HAND_OUTPUTS",
     "HandDistanceWarning",
-    "hand_point",
     "hand_point_model",
     "usv_hand_plant",
 ]
@@ -209,14 +208,6 @@ def pose_rhs(t, x, tau, params, xdot):
     """Eq. (29) under the paper's force with its sway component dropped (H1)."""
     s, c = sincos(x[2])
     body_rates(t, x, s, c, c * tau[0] + s * tau[1], 0.0, tau[2], params, xdot)
-
-
-def hand_point(plant: Plant, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(p_h, p_h')`` of a native state ``x = [eta; nu]`` (H2)-(H3), in numpy."""
-    eps = float(plant.params[_EPS])
-    psi, u, v, r = x[2], x[3], x[4], x[5]
-    R = np.array([[np.cos(psi), -np.sin(psi)], [np.sin(psi), np.cos(psi)]])
-    return x[:2] + eps * R[:, 0], R @ np.array([u, v + eps * r])
 
 
 def hand_point_model(plant: Plant, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
