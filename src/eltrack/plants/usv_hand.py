@@ -82,16 +82,16 @@ def _yaw_scale(M0: np.ndarray, eps: float) -> float:
 
 
 @njit(cache=True, inline="always")
-def _hand_frame(x, params):
-    """The heading's sine and cosine and the hand point's body-frame velocity ``w`` (H3)."""
-    s, c = sincos(x[2])
-    return s, c, x[3], x[4] + params[_EPS] * x[5]
+def _hand_velocity(x, params):
+    """The hand point's body-frame velocity ``w = [u, v + eps r]`` (H3)."""
+    return x[3], x[4] + params[_EPS] * x[5]
 
 
 @njit(cache=True, inline="always")
 def hand_output(x, params, p, v):
     """(H2)-(H3): ``p = [x, y] + eps [cos psi, sin psi]``, ``v = R(psi) [u, v + eps r]``."""
-    s, c, w0, w1 = _hand_frame(x, params)
+    s, c = sincos(x[2])
+    w0, w1 = _hand_velocity(x, params)
     eps = params[_EPS]
     p[0] = x[0] + eps * c
     p[1] = x[1] + eps * s
@@ -134,7 +134,8 @@ def hand_guard(x, params):
     that stands still; returns ``-|r|``), or when the hand point, faster than the least speed,
     moves at a drift angle from the heading above the largest (``u < cos(beta_max) |w|``;
     returns the angle)."""
-    s, c, w0, w1 = _hand_frame(x, params)
+    # No trigonometry: the guard runs at every step's sample.
+    w0, w1 = _hand_velocity(x, params)
     if abs(x[5]) > params[_MAX_YAW_RATE]:
         return True, -abs(x[5])
     speed2 = w0 * w0 + w1 * w1
@@ -323,6 +324,7 @@ def usv_hand_plant(
         x0[:2] -= eps * np.array([math.cos(x0[2]), math.sin(x0[2])])
     limits = coeffs.actuator_limits
     common: dict = dict(
+        name="usv_underactuated",
         initial_state=x0,
         state_groups=(
             StateGroup("eta", ("x", "y", "psi"), ("m", "m", "rad"), "earth-frame pose"),
@@ -338,7 +340,6 @@ def usv_hand_plant(
     }
     if output == "pose":
         common.update(
-            name="usv_underactuated",
             n=3,
             rhs=pose_rhs,
             output=usv_output,
@@ -360,7 +361,6 @@ def usv_hand_plant(
         meta["hand_distance"] = eps
         meta["pivot_point"] = pivot
         common.update(
-            name="usv_underactuated",
             n=2,
             rhs=hand_rhs,
             output=hand_output,
