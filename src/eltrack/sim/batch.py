@@ -162,11 +162,12 @@ def simulate_batch(
             out, timing = _one_by_one(loop, comps, dt, n_steps, record_every, late_start)
         for i, res in zip(members, out, strict=True):
             res.late_start_requested = float(late_start)
-            if res.status == NONFINITE_PLANT and res.fault_stage is not None:
+            explained = res.status == INTERNAL_DYNAMICS or res.fault_stage is not None
+            if res.status in (NONFINITE_PLANT, INTERNAL_DYNAMICS) and explained:
                 # As a single run words it (run_loop), from the stage the kernel kept.
-                res.status, res.error = plant_stop(runs[i][0], res.fault_stage)
-            elif res.status == INTERNAL_DYNAMICS:
-                res.error = runs[i][0].guard_message(res.fault_value)
+                res.status, res.error = plant_stop(
+                    runs[i][0], res.status, res.fault_value, res.fault_stage
+                )
             results[i] = res
         compile_s += timing.compile_s
         wall_s += timing.wall_s

@@ -78,16 +78,23 @@ def late_window_start(horizon: float, late_start: float = 20.0) -> float:
     return late_start if horizon > late_start else 0.5 * horizon
 
 
-def plant_stop(plant: Plant, stage: np.ndarray) -> tuple[int, str]:
-    """Status and text of a stop at which the plant's rate was not finite.
+def plant_stop(
+    plant: Plant, status: int, fault: float, stage: np.ndarray | None
+) -> tuple[int, str]:
+    """Status and text of a stop the plant explains; other stops pass through, no text.
 
-    ``stage`` is ``[t, x_plant]`` of the RK4 stage the kernel kept. The plant names the
-    function that gave the value (evaluated once, here, not in the loop): ``NONFINITE_PLANT``
-    with that text. When none does (a rate that overflowed on a diverging state), the stop is
-    the state's: ``NONFINITE_STATE``, worded from its fault value.
+    ``NONFINITE_PLANT``: ``stage`` is ``[t, x_plant]`` of the RK4 stage the kernel kept. The
+    plant names the function that gave the value (evaluated once, here, not in the loop), or,
+    when none does (a rate that overflowed on a diverging state), the stop is the state's:
+    ``NONFINITE_STATE``, worded from its fault value. ``INTERNAL_DYNAMICS``: the plant's guard
+    message for the value it measured (``fault``).
     """
-    text = plant.explain_nonfinite(float(stage[0]), np.array(stage[1:]))
-    return (NONFINITE_STATE, "") if text is None else (NONFINITE_PLANT, text)
+    if status == NONFINITE_PLANT and stage is not None:
+        text = plant.explain_nonfinite(float(stage[0]), np.array(stage[1:]))
+        return (NONFINITE_STATE, "") if text is None else (NONFINITE_PLANT, text)
+    if status == INTERNAL_DYNAMICS:
+        return status, plant.guard_message(fault)
+    return status, ""
 
 
 def run_loop(
@@ -200,11 +207,9 @@ def run_loop(
         n_valid += 1
         times = np.append(times, last * dt)
     fault = float(aux[loop.layout.fault]) if status not in outside_kernel else 0.0
-    if status == NONFINITE_PLANT:
+    if status in (NONFINITE_PLANT, INTERNAL_DYNAMICS):
         stage = scratch[loop.stage : loop.stage + 1 + loop.nx]
-        status, error = plant_stop(plant, stage)
-    elif status == INTERNAL_DYNAMICS:
-        error = plant.guard_message(fault)
+        status, error = plant_stop(plant, status, fault, stage)
     return RawRun(
         time=times,
         y=rec_y[:n_valid],
